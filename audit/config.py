@@ -1,0 +1,233 @@
+"""Run configuration: frozen dataclasses, loaded from TOML; unknown keys are errors.
+
+A config file mirrors these sections (see docs/config.md)::
+
+    [topics]            # role = "topic name"   (same as --topic ROLE=NAME)
+    ego_odometry = "/vehicle/odom"
+
+    [align]
+    tolerance_ms = 60
+
+    [signals]
+    stop_speed_mps = 0.3
+
+    [clusters]
+    window_s = 20.0
+
+    [rules.traffic_light]   # parameters of a rule pack, by name (see `audit explain RULE`)
+    stop_line_tolerance_cm = 600
+
+    [invoke]
+    mode = "uncertainty"
+
+    [report]
+    min_severity = "warning"
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from audit.errors import ConfigError
+from audit.ingest.tables import DEFAULT_TOPICS, Role
+
+
+@dataclass(frozen=True)
+class AlignConfig:
+    tolerance_ms: float = 60.0  # a message further than this from every frame is unmatched
+
+
+@dataclass(frozen=True)
+class SignalConfig:
+    """Thresholds of the vectorised signal layer (geometry, speeds, look-ahead)."""
+
+    stop_speed_mps: float = 0.5  # below this a vehicle stands
+    go_speed_mps: float = 2.0  # above this a vehicle proceeds
+    lookahead_s: float = 1.5  # a stand must last this long; a crossing must happen within it
+    proceed_horizon_s: float = 4.0  # ego_proceeds: crosses the stop line within this
+    wait_dist_m: float = 60.0  # ego_waiting: stop line at most this far ahead
+    lane_half_width_m: float = 1.6  # lateral offset that still counts as the ego's lane
+    lead_max_dist_m: float = 60.0
+    cross_min_angle_deg: float = 50.0  # heading difference that makes traffic "cross"
+    object_range_m: float = 100.0  # road users further from the ego are ignored
+    region_ahead_m: float = 150.0  # obstacle search region ahead of a lane-change cluster
+    region_margin_m: float = 6.0  # lateral margin of that region
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    """DBSCAN of event start locations per behaviour in a sliding window (the paper's values)."""
+
+    window_s: float = 20.0
+    step_s: float = 2.0
+    eps_m: float = 2.7
+    min_samples: int = 2
+
+
+@dataclass(frozen=True)
+class InvokeConfig:
+    mode: str = "always"  # "always" | "uncertainty"
+    threshold: str = "dynamic"  # "dynamic" | "static"
+    static_threshold: float = 0.4
+    dynamic_fraction: float = 1.0  # threshold = fraction * mean uncertainty over the bag
+    uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic"
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    enabled: bool = False  # run the offline traffic-light model (adds offline/traffic_light)
+    light_model: str = "tl_evidential"
+    behaviour_source: str = "trajectory"  # "trajectory" | "model"
+    behaviour_model: str = "behaviour_resnext"
+    batch: int = 64
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    min_severity: str = "warning"  # findings below it do not count for the exit code
+    birdseye: bool = True
+    max_pictures: int = 50
+
+
+@dataclass(frozen=True)
+class AuditConfig:
+    topics: Mapping[Role, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
+    align: AlignConfig = field(default_factory=AlignConfig)
+    signals: SignalConfig = field(default_factory=SignalConfig)
+    clusters: ClusterConfig = field(default_factory=ClusterConfig)
+    rules: tuple[str, ...] = ("traffic_light", "obstacle")
+    rule_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    invoke: InvokeConfig = field(default_factory=InvokeConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
+    frames_per_kb: int = 2000
+    workers: int = 1
+
+    def topic(self, role: Role) -> str:
+        return self.topics.get(role, DEFAULT_TOPICS[role])
+
+
+_SECTIONS: dict[str, type] = {
+    "align": AlignConfig,
+    "signals": SignalConfig,
+    "clusters": ClusterConfig,
+    "invoke": InvokeConfig,
+    "perception": PerceptionConfig,
+    "report": ReportConfig,
+}
+_CHOICES = {
+    ("invoke", "mode"): ("always", "uncertainty"),
+    ("invoke", "threshold"): ("dynamic", "static"),
+    ("invoke", "uncertainty"): ("aleatoric", "epistemic"),
+    ("perception", "behaviour_source"): ("trajectory", "model"),
+    ("report", "min_severity"): ("info", "warning", "error"),
+}
+
+
+def parse_topic_overrides(items: list[str] | tuple[str, ...]) -> dict[Role, str]:
+    """`ROLE=NAME` strings (from --topic) to a role mapping."""
+    out: dict[Role, str] = {}
+    for item in items:
+        role_name, sep, topic = item.partition("=")
+        if not sep or not topic:
+            raise ConfigError(f"--topic {item!r}: expected ROLE=NAME, e.g. ego_odometry=/odom")
+        out[_role(role_name.strip(), f"--topic {item}")] = topic.strip()
+    return out
+
+
+def _role(name: str, where: str) -> Role:
+    try:
+        return Role(name)
+    except ValueError:
+        roles = ", ".join(r.value for r in Role)
+        raise ConfigError(f"{where}: unknown role {name!r}; roles are: {roles}") from None
+
+
+def _section(cls: type, values: Mapping[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    kwargs: dict[str, Any] = {}
+    section = where.split(".")[-1].strip("[]")
+    for key, value in values.items():
+        if key not in known:
+            raise ConfigError(f"{where}: unknown key {key!r}; known keys: {', '.join(known)}")
+        default = getattr(cls(), key)
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int | float):
+            ok = isinstance(value, int | float) and not isinstance(value, bool)
+            value = type(default)(value) if ok else value
+        else:
+            ok = isinstance(value, type(default))
+        if not ok:
+            raise ConfigError(
+                f"{where}.{key}: expected {type(default).__name__}, got {value!r}"
+            )
+        choices = _CHOICES.get((section, key))
+        if choices and value not in choices:
+            raise ConfigError(f"{where}.{key}: {value!r} is not one of {', '.join(choices)}")
+        kwargs[key] = value
+    return cls(**kwargs)
+
+
+def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> AuditConfig:
+    """Build a config from parsed TOML; every unknown section or key is a ConfigError."""
+    cfg = AuditConfig()
+    changes: dict[str, Any] = {}
+    for key, value in data.items():
+        if key == "topics":
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{where}: [topics] must be a table of role = \"topic\"")
+            topics = dict(cfg.topics)
+            for role_name, topic in value.items():
+                if not isinstance(topic, str) or not topic:
+                    raise ConfigError(f"{where}: [topics].{role_name} must be a topic name")
+                topics[_role(role_name, f"{where}: [topics]")] = topic
+            changes["topics"] = topics
+        elif key in _SECTIONS:
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{where}: [{key}] must be a table")
+            changes[key] = _section(_SECTIONS[key], value, f"{where}: [{key}]")
+        elif key == "rules":
+            if not isinstance(value, Mapping):
+                raise ConfigError(f"{where}: [rules.PACK] tables hold rule-pack parameters")
+            params: dict[str, Mapping[str, Any]] = {}
+            for pack, pvalues in value.items():
+                if pack == "packs":
+                    if not isinstance(pvalues, list) or not all(
+                        isinstance(p, str) for p in pvalues
+                    ):
+                        raise ConfigError(f"{where}: rules.packs must be a list of pack names")
+                    changes["rules"] = tuple(pvalues)
+                    continue
+                if not isinstance(pvalues, Mapping):
+                    raise ConfigError(f"{where}: [rules.{pack}] must be a table")
+                params[pack] = dict(pvalues)
+            changes["rule_params"] = params
+        elif key in ("frames_per_kb", "workers"):
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ConfigError(f"{where}: {key} must be a positive integer")
+            changes[key] = value
+        else:
+            known = ["topics", "rules", "frames_per_kb", "workers", *_SECTIONS]
+            raise ConfigError(f"{where}: unknown key {key!r}; known: {', '.join(known)}")
+    return dataclasses.replace(cfg, **changes)
+
+
+def load_config(path: str | Path | None) -> AuditConfig:
+    if path is None:
+        return AuditConfig()
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{p}: cannot read config file ({err})") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{p}: not valid TOML ({err})") from err
+    return config_from_mapping(data, where=str(p))

@@ -1,0 +1,1 @@
+"""Vectorised signal layer: tables from ingest in, per-frame Datalog signal facts out."""

@@ -1,0 +1,1 @@
+"""Traffic simulation (SUMO) that writes driving logs following the log contract."""

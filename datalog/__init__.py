@@ -1,0 +1,1 @@
+"""Reasoning floor: facts in, findings out. The only code that imports pyDatalog."""

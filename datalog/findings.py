@@ -1,0 +1,66 @@
+"""The findings schema: what every rule pack produces and every report writer reads."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from datalog.vocab import Severity
+
+# Column order of findings.csv; the documented, stable schema (docs/findings.md).
+FINDING_COLUMNS: tuple[str, ...] = (
+    "bag",
+    "rule_id",
+    "source",
+    "first_frame",
+    "last_frame",
+    "start_ns",
+    "end_ns",
+    "claimed",
+    "inferred",
+    "confidence",
+    "severity",
+    "explanation",
+    "chain",
+    "evidence",
+)
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One incident: a run of consecutive frames where one rule fires on one claim stream."""
+
+    bag: str
+    rule_id: str  # prefixed by its pack: "traffic_light.…", "obstacle.…"
+    source: str  # the claim stream, e.g. "/labels/traffic_light"
+    first_frame: int
+    last_frame: int
+    start_ns: int
+    end_ns: int
+    claimed: str
+    inferred: str
+    confidence: float  # 0..1
+    explanation: str  # one sentence built from the evidence
+    severity: Severity = Severity.WARNING
+    chain: tuple[str, ...] = ()  # sub-rules that fired, in the order they support the finding
+    evidence: Mapping[str, object] = field(default_factory=dict)  # JSON-able witnesses
+
+    @property
+    def frames(self) -> int:
+        return self.last_frame - self.first_frame + 1
+
+
+@dataclass(frozen=True)
+class FrameVerdict:
+    """Per frame and claim stream: what was claimed, what the rules inferred, the correction.
+
+    `inferred` is "" where no rule applies; `corrected` is the claim where the logic is silent
+    or agrees, the inferred value where they disagree (the paper's step 5: the logic wins).
+    """
+
+    frame: int
+    stamp_ns: int
+    source: str
+    claimed: str
+    inferred: str
+    corrected: str

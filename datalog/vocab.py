@@ -1,0 +1,190 @@
+"""The vocabulary shared by every floor: closed enums and the signal predicates.
+
+The signal layer (`audit/signals/`) computes these relations vectorised and hands them to the
+knowledge base as plain tuples; rule packs declare which of them they need. Every argument is
+an `int` or a `str`: pyDatalog rounds floats to about 8 significant digits, so distances are
+integer centimetres (`_cm`), speeds integer centimetres per second (`_cmps`) and frames the
+0-based index of the ego odometry message. Sources are claim-stream names (topic names such
+as ``/labels/traffic_light`` or ``offline/traffic_light``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class LightState(StrEnum):
+    RED = "red"
+    YELLOW = "yellow"
+    GREEN = "green"
+    OFF = "off"
+    UNKNOWN = "unknown"
+
+    @classmethod
+    def from_msg(cls, value: int) -> LightState:
+        """The state for a `TrafficLightClaim.state` / `CarlaTrafficLightStatus.state` code."""
+        return _MSG_TO_STATE.get(int(value), cls.UNKNOWN)
+
+    def to_msg(self) -> int:
+        return _STATE_TO_MSG[self]
+
+
+_MSG_TO_STATE = {
+    0: LightState.RED,
+    1: LightState.YELLOW,
+    2: LightState.GREEN,
+    3: LightState.OFF,
+    4: LightState.UNKNOWN,
+}
+_STATE_TO_MSG = {v: k for k, v in _MSG_TO_STATE.items()}
+
+
+class Behaviour(StrEnum):
+    """Events of one road user. The first six are the paper's classes; STOP is the auditor's."""
+
+    CHANGE_LANE_LEFT = "change_lane_left"
+    CHANGE_LANE_RIGHT = "change_lane_right"
+    TURN_LEFT = "turn_left"
+    TURN_RIGHT = "turn_right"
+    STRAIGHT = "straight"  # through a junction
+    LANE_FOLLOW = "lane_follow"
+    STOP = "stop"
+
+
+PAPER_BEHAVIOURS: tuple[Behaviour, ...] = (
+    Behaviour.CHANGE_LANE_LEFT,
+    Behaviour.CHANGE_LANE_RIGHT,
+    Behaviour.STRAIGHT,
+    Behaviour.TURN_LEFT,
+    Behaviour.TURN_RIGHT,
+    Behaviour.LANE_FOLLOW,
+)
+
+
+class Severity(StrEnum):
+    INFO = "info"
+    WARNING = "warning"
+    ERROR = "error"
+
+
+class ObstacleClaim(StrEnum):
+    """Values of `claimed` / `inferred` in obstacle findings."""
+
+    NONE = "no_obstacle"
+    OBSTACLE = "obstacle"
+
+
+@dataclass(frozen=True)
+class Predicate:
+    name: str
+    args: tuple[str, ...]  # argument names; suffix says the unit (_cm, _cmps, _deg)
+    doc: str
+
+    @property
+    def arity(self) -> int:
+        return len(self.args)
+
+
+# Signal predicates: the only relations the signal layer may emit. F is the frame index,
+# S a claim source, V / O a track id (int), C a cluster id (int), L a light id, J a junction id.
+SIGNALS: dict[str, Predicate] = {
+    p.name: p
+    for p in (
+        # --- claims (what the audit checks) -------------------------------------------------
+        Predicate(
+            "claim_light",
+            ("F", "S", "State"),
+            "source S claims the light governing the ego is State (a LightState value) at F; "
+            "only frames where the claim says a light governs the ego",
+        ),
+        Predicate(
+            "object_source",
+            ("S",),
+            "S is an object claim stream present in the log (labels or detections)",
+        ),
+        Predicate(
+            "claimed_object_ahead",
+            ("F", "S", "C", "O"),
+            "source S claims object O inside the region ahead of lane-change cluster C at F",
+        ),
+        # --- ego and the light that governs it --------------------------------------------
+        Predicate(
+            "governed",
+            ("F", "L", "Dist_cm"),
+            "light L governs the ego at F (its trigger volumes), stop line Dist_cm ahead",
+        ),
+        Predicate(
+            "ego_waiting",
+            ("F", "Dist_cm"),
+            "the ego stands (and keeps standing over the look-ahead) Dist_cm before the stop line",
+        ),
+        Predicate(
+            "ego_proceeds",
+            ("F", "Dist_cm", "Speed_cmps"),
+            "the ego moves at Speed_cmps, Dist_cm before the stop line, and crosses it within "
+            "the look-ahead without stopping",
+        ),
+        Predicate("ego_in_junction", ("F", "J"), "the ego is inside junction J at F"),
+        # --- the lead vehicle in the ego's lane --------------------------------------------
+        Predicate(
+            "lead_stopped",
+            ("F", "V", "Dist_cm"),
+            "lead vehicle V in the ego's lane stands (over the look-ahead) with its front "
+            "Dist_cm before the stop line (negative: past it)",
+        ),
+        Predicate(
+            "lead_proceeds",
+            ("F", "V", "Speed_cmps"),
+            "lead vehicle V in the ego's lane crosses the stop line moving within the look-ahead",
+        ),
+        Predicate(
+            "blocker_ahead",
+            ("F", "O", "Dist_cm"),
+            "a pedestrian, animal or other non-vehicle object O stands in the ego's path, "
+            "Dist_cm ahead, before the stop line",
+        ),
+        # --- cross traffic at the governed junction ------------------------------------------
+        Predicate(
+            "cross_flow",
+            ("F", "C", "Members"),
+            "behaviour cluster C of cross traffic (moving across the ego's path through the "
+            "junction ahead) is active at F with Members vehicles",
+        ),
+        Predicate(
+            "cross_moving",
+            ("F", "V", "Speed_cmps"),
+            "cross-traffic vehicle V moves inside the junction ahead at F",
+        ),
+        # --- behaviour clusters -------------------------------------------------------------
+        Predicate(
+            "lane_change_cluster",
+            ("F", "C", "Behaviour", "Members"),
+            "DBSCAN cluster C of lane-change events (Behaviour is a Behaviour value) is active "
+            "at F (one fact per frame of its range), with Members vehicles",
+        ),
+        Predicate(
+            "cluster_junction_dist",
+            ("C", "Dist_cm"),
+            "the nearest junction lies Dist_cm from cluster C's location box",
+        ),
+        Predicate(
+            "merge_ahead",
+            ("C", "Dist_cm"),
+            "the road narrows (a lane ends) Dist_cm ahead of cluster C",
+        ),
+        Predicate("ego_in_cluster", ("F", "C"), "the ego is a member of cluster C (at F)"),
+    )
+}
+
+
+def check_fact_row(name: str, row: tuple[object, ...]) -> None:
+    """Raise ValueError unless `row` fits predicate `name` (arity, int/str arguments only)."""
+    pred = SIGNALS.get(name)
+    if pred is None:
+        raise ValueError(f"unknown signal predicate {name!r}")
+    if len(row) != pred.arity:
+        raise ValueError(f"{name} takes {pred.arity} arguments, got {len(row)}: {row!r}")
+    for value in row:
+        if isinstance(value, bool) or not isinstance(value, int | str):
+            raise ValueError(f"{name}: arguments must be int or str, got {value!r}")

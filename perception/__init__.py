@@ -1,0 +1,1 @@
+"""Offline perception: arrays in, predictions out. The only code that imports torch."""

@@ -1,0 +1,1 @@
+"""Findings to files: CSV, markdown, JSON. Never recomputes anything."""

@@ -1,0 +1,7 @@
+"""Errors of the reports floor."""
+
+from __future__ import annotations
+
+
+class ReportError(Exception):
+    """A report cannot be written or read back: names the folder or file at fault."""
