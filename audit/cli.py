@@ -1,10 +1,74 @@
-"""The `audit` command line (placeholder until the pipeline lands)."""
+"""The `audit` command line: thin over the library.
+
+`audit LOG [LOG ...]` audits logs; every other verb is a subcommand (`audit simulate`,
+`audit list-rules`, ...). Subcommands register themselves with `@command`.
+"""
 
 from __future__ import annotations
 
+import argparse
 import sys
+from collections.abc import Callable
+
+from audit.errors import AuditError
+
+Handler = Callable[[argparse.Namespace], int]
+Setup = Callable[[argparse.ArgumentParser], None]
+
+# name -> (help, setup, handler); filled by @command below and by modules imported in _load
+COMMANDS: dict[str, tuple[str, Setup, Handler]] = {}
+
+
+def command(name: str, help: str, setup: Setup) -> Callable[[Handler], Handler]:
+    """Register a subcommand; a duplicate name is a programming error."""
+
+    def deco(fn: Handler) -> Handler:
+        if name in COMMANDS:
+            raise ValueError(f"duplicate command {name!r}")
+        COMMANDS[name] = (help, setup, fn)
+        return fn
+
+    return deco
+
+
+def _load_commands() -> None:
+    # Each module registers its subcommands on import.
+    import audit.commands  # noqa: F401
+
+
+def build_parser() -> argparse.ArgumentParser:
+    _load_commands()
+    parser = argparse.ArgumentParser(
+        prog="audit",
+        description="Audit autonomous-driving logs with commonsense reasoning.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_text, setup, handler) in COMMANDS.items():
+        p = sub.add_parser(
+            name, help=help_text, description=help_text,
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
+        setup(p)
+        p.set_defaults(func=handler)
+    return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    print("audit: not yet implemented", file=sys.stderr)
-    return 2
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # `audit LOG ...` is short for `audit run LOG ...`
+    if args_list and args_list[0] not in COMMANDS and args_list[0] not in ("-h", "--help"):
+        args_list.insert(0, "run")
+    if not args_list:
+        parser.print_help()
+        return 2
+    args = parser.parse_args(args_list)
+    try:
+        return int(args.func(args))
+    except AuditError as err:
+        print(f"audit: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("audit: interrupted", file=sys.stderr)
+        return 130

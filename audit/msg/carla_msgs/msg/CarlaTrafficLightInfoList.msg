@@ -1,0 +1,1 @@
+carla_msgs/CarlaTrafficLightInfo[] traffic_lights

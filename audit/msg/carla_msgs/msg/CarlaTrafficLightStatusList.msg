@@ -1,0 +1,1 @@
+carla_msgs/CarlaTrafficLightStatus[] traffic_lights
