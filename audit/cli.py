@@ -64,9 +64,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     args = parser.parse_args(args_list)
+    from datalog.errors import RuleError
+    from perception.errors import ModelError
+    from reports.errors import ReportError
+
     try:
         return int(args.func(args))
-    except AuditError as err:
+    except (AuditError, RuleError, ModelError, ReportError) as err:
         print(f"audit: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,323 @@
+"""The one pipeline that wires the stages: ingest, perception, signals, reasoning, reports.
+
+`audit_bag` is pure and idempotent per bag (same log and config, same result; it writes
+nothing), so a fleet runner (Ray, multiprocessing) can map it over bags; `run_audit` is the
+sequential driver the CLI uses, and writes each bag's reports.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import pandas as pd
+
+from audit import __version__
+from audit.config import AuditConfig
+from audit.errors import ConfigError, IngestError
+from audit.ingest import read_log
+from audit.ingest.tables import LIGHT_CLAIM_COLUMNS, LogTables, Role
+from audit.signals import build_clusters, build_events, build_facts
+from datalog import build_findings, frame_verdicts, load_pack, reason
+from datalog.errors import RuleError
+from datalog.findings import Finding
+from datalog.vocab import LightState, Severity
+from reports import write_reports
+from reports.errors import ReportError
+from reports.model import BagReport
+
+OFFLINE_LIGHT_SOURCE = "offline/traffic_light"
+_SEVERITY_RANK = {Severity.INFO: 0, Severity.WARNING: 1, Severity.ERROR: 2}
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class AuditResult:
+    """What one bag's audit produced; `report` is what the writers turn into files."""
+
+    path: Path
+    report: BagReport
+    timings_s: Mapping[str, float]
+    frames_reasoned: int
+    n_frames: int
+
+    @property
+    def findings(self) -> list[Finding]:
+        return list(self.report.findings)
+
+    def count_at_or_above(self, severity: str) -> int:
+        floor = _SEVERITY_RANK[Severity(severity)]
+        return sum(1 for f in self.report.findings if _SEVERITY_RANK[f.severity] >= floor)
+
+
+@dataclass
+class _Clock:
+    laps: dict[str, float] = field(default_factory=dict)
+    _t: float = field(default_factory=time.perf_counter)
+
+    def lap(self, name: str) -> None:
+        now = time.perf_counter()
+        self.laps[name] = round(self.laps.get(name, 0.0) + now - self._t, 4)
+        self._t = now
+
+
+def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) -> AuditResult:
+    """Audit one log. Raises AuditError subclasses (and RuleError) on input it cannot audit."""
+    say = progress or (lambda _msg: None)
+    clock = _Clock()
+    packs = [_load_pack(name, cfg) for name in cfg.rules]
+    clock.lap("rules_load")
+
+    say("ingest")
+    tables = read_log(path, cfg.topics, tolerance_ms=cfg.align.tolerance_ms)
+    clock.lap("ingest")
+
+    uncertainty: np.ndarray | None = None
+    if cfg.perception.enabled:
+        say("perception")
+        tables, uncertainty = _add_offline_light_claims(tables, cfg)
+        clock.lap("perception")
+
+    frames = _frames_to_reason(tables, cfg, uncertainty)
+
+    say("events and clusters")
+    events = build_events(tables, cfg.signals)
+    clusters = build_clusters(events, tables, cfg.clusters)
+    clock.lap("clustering")
+
+    say("signals")
+    facts = build_facts(tables, events, clusters, cfg, frames=frames)
+    clock.lap("signals")
+
+    say("reasoning")
+    derivations = reason(facts, packs, frames_per_kb=cfg.frames_per_kb, workers=cfg.workers)
+    clock.lap("reasoning")
+    stamps = tables.stamps_ns
+    findings = build_findings(tables.bag, derivations, stamps, facts, packs)
+    verdicts = frame_verdicts(derivations, facts, stamps)
+    clock.lap("findings")
+
+    scenes = _scenes(tables, findings, cfg) if cfg.report.birdseye else {}
+    clock.lap("scenes")
+
+    n_reasoned = tables.n_frames if frames is None else len(frames)
+    summary = _summary(path, tables, cfg, findings, clock.laps, n_reasoned, derivations)
+    report = BagReport(
+        bag=tables.bag,
+        path=str(path),
+        findings=tuple(findings),
+        verdicts=tuple(verdicts),
+        scenes=scenes,
+        summary=summary,
+    )
+    return AuditResult(
+        path=path,
+        report=report,
+        timings_s=dict(clock.laps),
+        frames_reasoned=n_reasoned,
+        n_frames=tables.n_frames,
+    )
+
+
+def _load_pack(name: str, cfg: AuditConfig) -> Any:
+    try:
+        return load_pack(name, cfg.rule_params.get(name))
+    except RuleError as err:
+        raise ConfigError(str(err)) from err
+
+
+def _add_offline_light_claims(
+    tables: LogTables, cfg: AuditConfig
+) -> tuple[LogTables, np.ndarray | None]:
+    """Run the traffic-light model on the camera; add its claims as `offline/traffic_light`."""
+    from dataclasses import replace
+
+    from perception import load_model
+    from perception.errors import ModelError
+
+    if tables.camera is None or len(tables.camera) == 0:
+        raise IngestError(
+            f"{tables.path}: --perception needs the front camera (role camera or "
+            "camera_compressed), which this log lacks"
+        )
+    try:
+        model = load_model(cfg.perception.light_model)
+    except ModelError as err:
+        raise ConfigError(str(err)) from err
+    n = tables.n_frames
+    prob_red = np.full(n, np.nan)
+    unc = np.full(n, np.nan)
+    key = "aleatoric" if cfg.invoke.uncertainty == "aleatoric" else "epistemic"
+    for frames, images in tables.camera.iter_batches(cfg.perception.batch):
+        pred = model.predict(images)
+        prob_red[frames] = pred.prob_red
+        unc[frames] = getattr(pred, key)
+    gov = tables.governing
+    has_light = gov["light_id"].to_numpy() != 0
+    seen = ~np.isnan(prob_red)
+    rows = pd.DataFrame(
+        {
+            "frame": np.arange(n, dtype=np.int64),
+            "stamp_ns": tables.stamps_ns,
+            "has_light": has_light & seen,
+            "light_id": np.where(has_light & seen, gov["light_id"].to_numpy(), 0),
+            # the model's task is binary (red or not): "not red" is a claim that one may go
+            "state": np.where(prob_red >= 0.5, LightState.RED.value, LightState.GREEN.value),
+            "confidence": np.where(seen, np.maximum(prob_red, 1.0 - prob_red), 0.0),
+        }
+    )
+    rows = rows[seen].astype(LIGHT_CLAIM_COLUMNS).reset_index(drop=True)
+    claims = dict(tables.light_claims)
+    claims[OFFLINE_LIGHT_SOURCE] = rows
+    return replace(tables, light_claims=claims), unc
+
+
+def uncertainty_threshold(uncertainty: np.ndarray, cfg: AuditConfig) -> float:
+    """The static threshold, or a fraction of the mean uncertainty over the bag (the paper)."""
+    if cfg.invoke.threshold == "static":
+        return cfg.invoke.static_threshold
+    valid = uncertainty[~np.isnan(uncertainty)]
+    return float(cfg.invoke.dynamic_fraction * valid.mean()) if valid.size else np.inf
+
+
+def _frames_to_reason(
+    tables: LogTables, cfg: AuditConfig, uncertainty: np.ndarray | None
+) -> np.ndarray | None:
+    if cfg.invoke.mode == "always":
+        return None
+    if uncertainty is None:
+        raise ConfigError(
+            "[invoke] mode = 'uncertainty' needs model uncertainty: enable perception "
+            "(--perception) or use --invoke always"
+        )
+    threshold = uncertainty_threshold(uncertainty, cfg)
+    with np.errstate(invalid="ignore"):
+        return np.flatnonzero(uncertainty > threshold).astype(np.int64)
+
+
+def _scenes(tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig) -> dict[int, Any]:
+    from audit.scenes import scene_at
+
+    return {
+        i: scene_at(tables, f)
+        for i, f in enumerate(findings[: cfg.report.max_pictures])
+    }
+
+
+def _coverage(tables: LogTables) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for role in Role:
+        cov = tables.coverage.get(role)
+        if cov is None:
+            continue
+        out[role.value] = {
+            "topic": cov.topic,
+            "present": cov.present,
+            "usable": cov.usable,
+            "messages": cov.messages,
+            "failed": cov.failed,
+            "matched_frames": cov.matched_frames,
+            "unmatched": cov.unmatched,
+            "error": cov.error,
+        }
+    return out
+
+
+def _summary(
+    path: Path,
+    tables: LogTables,
+    cfg: AuditConfig,
+    findings: Sequence[Finding],
+    laps: Mapping[str, float],
+    n_reasoned: int,
+    derivations: Any,
+) -> dict[str, Any]:
+    per_rule: dict[str, int] = {}
+    per_source: dict[str, int] = {}
+    for f in findings:
+        per_rule[f.rule_id] = per_rule.get(f.rule_id, 0) + 1
+        per_source[f.source] = per_source.get(f.source, 0) + 1
+    stats = getattr(derivations, "stats", {}) or {}
+    return {
+        "bag": tables.bag,
+        "input": str(path),
+        "findings": len(findings),
+        "findings_at_or_above_threshold": sum(
+            1
+            for f in findings
+            if _SEVERITY_RANK[f.severity] >= _SEVERITY_RANK[Severity(cfg.report.min_severity)]
+        ),
+        "per_rule": per_rule,
+        "per_source": per_source,
+        "frames": tables.n_frames,
+        "frames_reasoned": n_reasoned,
+        "invoke": cfg.invoke.mode,
+        "rule_packs": list(cfg.rules),
+        "claim_sources": sorted([*tables.light_claims, *tables.object_claims]),
+        "coverage": _coverage(tables),
+        "junctions_approximated": tables.junctions_approximated,
+        "warnings": list(tables.warnings),
+        "timings_s": dict(laps),
+        "reasoning_stats": {k: v for k, v in dict(stats).items() if _jsonable(v)},
+        "versions": _versions(),
+    }
+
+
+def _jsonable(v: object) -> bool:
+    return isinstance(v, int | float | str | bool) or v is None
+
+
+def _versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"commonsense-audit": __version__, "python": platform.python_version()}
+    for dist in ("pyDatalog", "rosbags", "pandas", "numpy", "scikit-learn", "torch"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            out[dist] = "absent"
+    return out
+
+
+@dataclass(frozen=True)
+class BagOutcome:
+    path: Path
+    result: AuditResult | None
+    error: str = ""
+    written: tuple[Path, ...] = ()
+
+
+class ProgressSink(Protocol):
+    def start(self, path: Path) -> None: ...
+    def __call__(self, stage: str) -> None: ...
+
+
+def run_audit(
+    paths: Sequence[Path],
+    cfg: AuditConfig,
+    out: Path,
+    progress: ProgressSink | None = None,
+) -> list[BagOutcome]:
+    """Audit every log and write its reports.
+
+    A log that cannot be read or reported costs that log (its outcome carries the one-line
+    error); a config or rule-pack error is the same for every log and propagates.
+    """
+    outcomes: list[BagOutcome] = []
+    for path in paths:
+        if progress is not None:
+            progress.start(path)
+        try:
+            result = audit_bag(path, cfg, progress)
+            written = write_reports(out, result.report)
+        except (IngestError, ReportError) as err:
+            outcomes.append(BagOutcome(path, None, error=str(err)))
+            continue
+        outcomes.append(BagOutcome(path, result, written=tuple(written)))
+    return outcomes

@@ -1,0 +1,309 @@
+"""`audit LOG ...` and the inspection commands (list-rules, explain, eval, list-*)."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from audit.cli import command
+from audit.config import AuditConfig, InvokeConfig, PerceptionConfig, load_config
+from audit.config import parse_topic_overrides as _topics
+from audit.errors import ConfigError
+
+EXIT_CODES = """\
+exit codes:
+  0  no findings at or above the severity threshold ([report] min_severity, default warning)
+  1  findings at or above the threshold in at least one log
+  2  the run failed: bad input, bad config, unknown rule pack, a log that cannot be audited
+     (the other logs are still audited and reported)
+"""
+
+RUN_EPILOG = (
+    """\
+examples:
+  audit sample_bags/town01_rain.bag
+  audit logs/*.mcap --out nightly/2026-12-13 --rules traffic_light
+  audit robot.bag --topic ego_odometry=/husky_velocity_controller/odom
+  audit town.bag --perception --invoke uncertainty
+
+outputs, one folder per log: <out>/<log name>/
+  findings.csv   one row per incident (schema: docs/findings.md)
+  frames.csv     per frame and claim stream: claimed, inferred, corrected
+  report.md      summary per rule and source, then every incident explained, with pictures
+  summary.json   counts, evidence coverage, inputs, versions, timings
+and <out>/run-summary.json over all logs (for nightly jobs).
+
+"""
+    + EXIT_CODES
+)
+
+
+def _setup_run(p: argparse.ArgumentParser) -> None:
+    p.epilog = RUN_EPILOG
+    p.add_argument("logs", nargs="+", metavar="LOG", type=Path,
+                   help="ROS1 .bag, rosbag2 folder, or bare .mcap / .db3 file")
+    p.add_argument("--out", type=Path, default=Path("audit-out"),
+                   help="output folder (default: audit-out)")
+    p.add_argument("--config", type=Path, help="TOML config file (docs/config.md)")
+    p.add_argument("--rules", nargs="+", metavar="PACK",
+                   help="rule packs to run (default: all built-in; see audit list-rules)")
+    p.add_argument("--topic", action="append", default=[], metavar="ROLE=NAME",
+                   help="remap a role of the log contract to a topic (repeatable)")
+    p.add_argument("--perception", action="store_true",
+                   help="run the offline traffic-light model; adds claim stream "
+                        "offline/traffic_light")
+    p.add_argument("--invoke", choices=("always", "uncertainty"),
+                   help="reason on every frame, or only where model uncertainty passes the "
+                        "threshold (needs --perception)")
+    p.add_argument("--threshold", metavar="dynamic|VALUE",
+                   help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
+                        "default) or a number")
+    p.add_argument("--workers", type=int, help="processes for the reasoning windows")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def build_config(args: argparse.Namespace) -> AuditConfig:
+    """The config file, then the command-line options on top."""
+    cfg = load_config(getattr(args, "config", None))
+    topics = dict(cfg.topics)
+    topics.update(_topics(getattr(args, "topic", []) or []))
+    changes: dict[str, Any] = {"topics": topics}
+    if getattr(args, "rules", None):
+        changes["rules"] = tuple(args.rules)
+    if getattr(args, "perception", False):
+        changes["perception"] = dataclasses.replace(cfg.perception, enabled=True)
+    invoke: InvokeConfig = cfg.invoke
+    if getattr(args, "invoke", None):
+        invoke = dataclasses.replace(invoke, mode=args.invoke)
+    if getattr(args, "threshold", None):
+        if args.threshold == "dynamic":
+            invoke = dataclasses.replace(invoke, threshold="dynamic")
+        else:
+            try:
+                value = float(args.threshold)
+            except ValueError:
+                raise ConfigError(
+                    f"--threshold {args.threshold!r}: expected 'dynamic' or a number"
+                ) from None
+            invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
+    changes["invoke"] = invoke
+    if getattr(args, "workers", None):
+        if args.workers < 1:
+            raise ConfigError("--workers must be at least 1")
+        changes["workers"] = args.workers
+    cfg = dataclasses.replace(cfg, **changes)
+    if cfg.invoke.mode == "uncertainty" and not cfg.perception.enabled:
+        raise ConfigError("--invoke uncertainty needs model uncertainty: add --perception")
+    return cfg
+
+
+class _Progress:
+    """One line per stage on stderr, a bar over many logs (tqdm) when stderr is a terminal."""
+
+    def __init__(self, total: int, quiet: bool) -> None:
+        self.quiet = quiet
+        self.total = total
+        self.index = 0
+        self.name = ""
+        self.t0 = time.perf_counter()
+
+    def start(self, path: Path) -> None:
+        self.index += 1
+        self.name = path.name
+        self.t0 = time.perf_counter()
+
+    def __call__(self, stage: str) -> None:
+        if not self.quiet:
+            print(f"[{self.index}/{self.total}] {self.name}: {stage} "
+                  f"({time.perf_counter() - self.t0:.1f} s)", file=sys.stderr, flush=True)
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2, sort_keys=True)
+            fh.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)
+def run(args: argparse.Namespace) -> int:
+    from audit.pipeline import run_audit
+
+    cfg = build_config(args)
+    logs: Sequence[Path] = args.logs
+    outcomes = run_audit(logs, cfg, args.out, _Progress(len(logs), args.quiet))
+    bags: list[dict[str, Any]] = []
+    failed = with_findings = 0
+    for outcome in outcomes:
+        result = outcome.result
+        if result is None:
+            failed += 1
+            print(f"audit: error: {outcome.error}", file=sys.stderr)
+            bags.append({"input": str(outcome.path), "status": "failed", "error": outcome.error})
+            continue
+        counted = result.count_at_or_above(cfg.report.min_severity)
+        with_findings += counted > 0
+        bags.append({
+            "input": str(outcome.path),
+            "status": "ok",
+            "bag": result.report.bag,
+            "output": str(args.out / result.report.bag),
+            "findings": len(result.findings),
+            "findings_at_or_above_threshold": counted,
+            "frames": result.n_frames,
+            "frames_reasoned": result.frames_reasoned,
+            "seconds": round(sum(result.timings_s.values()), 3),
+        })
+        if not args.quiet:
+            print(f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
+                  f"frames -> {args.out / result.report.bag}/report.md", file=sys.stderr)
+    code = 2 if failed else (1 if with_findings else 0)
+    _write_json_atomic(args.out / "run-summary.json", {
+        "exit_code": code,
+        "logs": len(logs),
+        "failed": failed,
+        "logs_with_findings": with_findings,
+        "min_severity": cfg.report.min_severity,
+        "bags": bags,
+    })
+    return code
+
+
+def _setup_list_rules(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pack", help="only this rule pack")
+
+
+@command("list-rules", "List rule packs and their rules.", _setup_list_rules)
+def list_rules_cmd(args: argparse.Namespace) -> int:
+    from datalog import list_packs, load_pack
+
+    names = [args.pack] if args.pack else list_packs()
+    for name in names:
+        pack = _pack_or_config_error(load_pack, name)
+        print(f"{pack.name}: {pack.description}")
+        for rule in pack.rules:
+            print(f"  {rule.id:<40} [{rule.severity}] {rule.description}")
+    return 0
+
+
+def _pack_or_config_error(load: Any, name: str) -> Any:
+    from datalog.errors import RuleError
+
+    try:
+        return load(name)
+    except RuleError as err:
+        raise ConfigError(str(err)) from err
+
+
+def _setup_explain(p: argparse.ArgumentParser) -> None:
+    p.add_argument("rule", metavar="RULE", help="a rule id such as traffic_light.green_contradicted")
+
+
+@command("explain", "Explain one rule: defaults, exceptions, parameters, rule text.", _setup_explain)
+def explain_cmd(args: argparse.Namespace) -> int:
+    from datalog import explain_rule
+    from datalog.errors import RuleError
+
+    try:
+        print(explain_rule(args.rule))
+    except RuleError as err:
+        raise ConfigError(str(err)) from err
+    return 0
+
+
+def _setup_eval(p: argparse.ArgumentParser) -> None:
+    _setup_run(p)
+    p.epilog = (
+        "Audits each LOG, then scores its findings against the injected errors listed in the\n"
+        "manifest (default: <log>.manifest.csv beside the log, written by `audit simulate`).\n"
+        "Writes <out>/eval.csv and <out>/eval.md.\n"
+    )
+    p.add_argument("--manifest", type=Path, action="append", default=[],
+                   help="manifest CSV (one per LOG, in order; default: beside the log)")
+    p.add_argument("--tolerance-frames", type=int, default=5,
+                   help="frames by which a finding may miss an error's range (default: 5)")
+
+
+def _manifest_for(log: Path, given: Sequence[Path], index: int) -> Path:
+    if given:
+        if len(given) != 1 and len(given) <= index:
+            raise ConfigError("give one --manifest per LOG, or none")
+        return given[0] if len(given) == 1 else given[index]
+    name = log.name
+    for suffix in (".bag", ".mcap", ".db3"):
+        name = name.removesuffix(suffix)
+    cand = log.with_name(f"{name}.manifest.csv")
+    if not cand.exists():
+        raise ConfigError(f"{log}: no manifest at {cand}; pass --manifest FILE")
+    return cand
+
+
+@command("eval", "Score findings against a manifest of injected errors.", _setup_eval)
+def eval_cmd(args: argparse.Namespace) -> int:
+    import pandas as pd
+
+    from audit.evaluate import read_manifest, score_incidents, write_eval
+    from audit.pipeline import audit_bag
+    from reports import write_reports
+
+    cfg = build_config(args)
+    progress = _Progress(len(args.logs), args.quiet)
+    tables = []
+    for i, log in enumerate(args.logs):
+        manifest = read_manifest(_manifest_for(log, args.manifest, i))
+        progress.start(log)
+        result = audit_bag(log, cfg, progress)
+        write_reports(args.out, result.report)
+        table = score_incidents(
+            result.findings, manifest, tolerance_frames=args.tolerance_frames
+        )
+        table.insert(0, "bag", result.report.bag)
+        tables.append(table)
+    full = pd.concat(tables, ignore_index=True)
+    write_eval(args.out, full)
+    print(full.to_string(index=False))
+    return 0
+
+
+@command("list-models", "List registered perception models.", lambda p: None)
+def list_models_cmd(args: argparse.Namespace) -> int:
+    from perception import list_models
+
+    for name in list_models():
+        print(name)
+    return 0
+
+
+@command("list-formats", "List the log formats ingest understands.", lambda p: None)
+def list_formats_cmd(args: argparse.Namespace) -> int:
+    from audit.ingest import list_formats
+
+    for name in list_formats():
+        print(name)
+    return 0
+
+
+@command("list-writers", "List the report writers.", lambda p: None)
+def list_writers_cmd(args: argparse.Namespace) -> int:
+    from reports import list_writers
+
+    for name in list_writers():
+        print(name)
+    return 0
+
+
+__all__ = ["EXIT_CODES", "PerceptionConfig", "build_config"]

@@ -1,0 +1,151 @@
+"""report.md: summary per rule and source, evidence coverage, then every incident explained."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from datalog.findings import Finding
+from reports.birdseye import write_scene_png
+from reports.model import BagReport, summary_counts
+from reports.registry import WriteOptions, register_writer
+from reports.tables import CHAIN_SEP, FINDINGS_CSV, write_text
+
+REPORT_MD = "report.md"
+IMG_DIR = "img"
+
+
+def picture_name(index: int) -> str:
+    return f"{IMG_DIR}/finding_{index}.png"
+
+
+def _cell(value: object) -> str:
+    """Text safe inside one markdown table cell."""
+    return str(value).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
+
+
+def _code(value: object) -> str:
+    text = str(value).replace("\n", " ")
+    fence = "``" if "`" in text else "`"
+    return f"{fence}{text}{fence}" if text else '""'
+
+
+def _seconds(ns: int) -> str:
+    return f"{ns / 1e9:.3f} s"
+
+
+def _summary_section(report: BagReport) -> list[str]:
+    counts = summary_counts(report.findings)
+    lines = ["## Summary", ""]
+    s = report.summary
+    lines.append(f"- input: {_code(report.path)}")
+    lines.append(f"- findings: {counts['findings']}")
+    if "frames_reasoned" in s or "frames_total" in s:
+        total = s.get("frames_total", "not recorded")
+        lines.append(f"- frames reasoned: {s.get('frames_reasoned', 'not recorded')} of {total}")
+    if "run_time_s" in s:
+        lines.append(f"- run time: {s['run_time_s']} s")
+    versions = s.get("versions")
+    if isinstance(versions, Mapping) and versions:
+        lines.append("- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()))
+    lines.append("")
+    rows = counts["by_rule_source"]
+    assert isinstance(rows, list)
+    if not rows:
+        lines += ["No rule fired on any claim stream.", ""]
+        return lines
+    lines += ["| rule | source | incidents | frames |", "|---|---|---:|---:|"]
+    for row in rows:
+        lines.append(
+            f"| {_cell(row['rule_id'])} | {_cell(row['source'])} | {row['findings']} "
+            f"| {row['frames']} |"
+        )
+    lines.append("")
+    return lines
+
+
+def _coverage_section(summary: Mapping[str, object]) -> list[str]:
+    lines = ["## Evidence coverage", ""]
+    coverage = summary.get("coverage")
+    if not isinstance(coverage, Mapping) or not coverage:
+        return [*lines, "Coverage was not recorded for this run.", ""]
+    lines += ["| role | topic | usable | messages | matched frames | note |", "|---|---|---|---:|---:|---|"]
+    missing: list[str] = []
+    for role, info in coverage.items():
+        info = info if isinstance(info, Mapping) else {}
+        usable = bool(info.get("usable", info.get("present", False)))
+        topic = info.get("topic", "")
+        note = str(info.get("error", "")) or ("" if info.get("present", usable) else "not in log")
+        lines.append(
+            f"| {_cell(role)} | {_cell(topic)} | {'yes' if usable else 'no'} "
+            f"| {info.get('messages', '')} | {info.get('matched_frames', '')} | {_cell(note)} |"
+        )
+        if not usable:
+            missing.append(f"{role} ({topic}{': ' + note if note else ''})")
+    lines.append("")
+    if missing:
+        lines.append("Missing evidence, so the rules that need it could not fire: " + "; ".join(missing) + ".")
+    else:
+        lines.append("Every evidence role was served.")
+    lines.append("")
+    warnings = summary.get("warnings")
+    if isinstance(warnings, Sequence) and not isinstance(warnings, str) and warnings:
+        lines += ["Warnings:", ""] + [f"- {w}" for w in warnings] + [""]
+    return lines
+
+
+def _explanation(text: str) -> list[str]:
+    return [f"> {line}" if line else ">" for line in text.split("\n")]
+
+
+def _incident(n: int, f: Finding, picture: str | None) -> list[str]:
+    chain = CHAIN_SEP.join(f.chain) if f.chain else "(none recorded)"
+    lines = [
+        f"### {n}. `{f.rule_id}` on `{f.source}`",
+        "",
+        f"- frames: {f.first_frame}–{f.last_frame} ({f.frames} frames)",
+        f"- time: {_seconds(f.start_ns)} – {_seconds(f.end_ns)} (stamp_ns {f.start_ns}–{f.end_ns})",
+        f"- claimed: {_code(f.claimed)}, inferred: {_code(f.inferred)}",
+        f"- confidence: {f.confidence:.2f}, severity: {f.severity}",
+        f"- chain: {_code(chain)}",
+        "",
+        *_explanation(f.explanation),
+        "",
+    ]
+    if picture is not None:
+        lines += [f"![bird's-eye view of finding {n}]({picture})", ""]
+    return lines
+
+
+@register_writer("markdown")
+def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> list[Path]:
+    """report.md and its pictures img/finding_<n>.png (n: the finding's 0-based index)."""
+    written: list[Path] = []
+    pictures: dict[int, str] = {}
+    with_scene = [i for i in range(len(report.findings)) if i in report.scenes]
+    if options.birdseye:
+        for i in with_scene[: max(options.max_pictures, 0)]:
+            name = picture_name(i)
+            write_scene_png(folder / name, report.scenes[i])
+            pictures[i] = name
+            written.append(Path(name))
+    lines = [f"# Audit report: {report.bag}", ""]
+    lines += _summary_section(report)
+    lines += _coverage_section(report.summary)
+    lines += ["## Incidents", ""]
+    if not report.findings:
+        lines += ["None.", ""]
+    elif not options.birdseye:
+        lines += ["Bird's-eye pictures are switched off for this run.", ""]
+    elif len(with_scene) > len(pictures):
+        lines += [
+            f"Pictures are capped at {options.max_pictures}: {len(pictures)} of "
+            f"{len(with_scene)} incidents with a scene are drawn.",
+            "",
+        ]
+    lines.append(f"Machine-readable: [{FINDINGS_CSV}]({FINDINGS_CSV}).")
+    lines.append("")
+    for i, f in enumerate(report.findings):
+        lines += _incident(i, f, pictures.get(i))
+    write_text(folder / REPORT_MD, "\n".join(lines))
+    return [Path(REPORT_MD), *written]
