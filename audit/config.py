@@ -57,6 +57,16 @@ class SignalConfig:
     object_range_m: float = 100.0  # road users further from the ego are ignored
     region_ahead_m: float = 150.0  # obstacle search region ahead of a lane-change cluster
     region_margin_m: float = 6.0  # lateral margin of that region
+    # --- added by the signal layer (audit/signals/) ---
+    lane_change_window_s: float = 4.0  # a lane change completes within this time
+    lane_change_min_m: float = 2.5  # lateral shift (about a lane, 3-3.5 m) that is a lane change
+    lane_change_max_heading_deg: float = 20.0  # larger heading change in the window: a curve
+    lane_change_min_travel_m: float = 5.0  # travel over the window below this: no lane change
+    turn_min_angle_deg: float = 30.0  # heading change through a junction that makes a turn
+    lead_max_heading_deg: float = 30.0  # a lead vehicle heads within this of the ego heading
+    junction_near_m: float = 2.0  # cross traffic counts this close to the junction polygon
+    blocker_past_line_m: float = 6.0  # blockers up to this far past the stop line (crosswalk)
+    track_gap_s: float = 0.5  # a track missing longer than this starts a new segment
 
 
 @dataclass(frozen=True)
@@ -148,10 +158,9 @@ def _role(name: str, where: str) -> Role:
         raise ConfigError(f"{where}: unknown role {name!r}; roles are: {roles}") from None
 
 
-def _section(cls: type, values: Mapping[str, Any], where: str) -> Any:
+def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> Any:
     known = {f.name: f for f in fields(cls)}
     kwargs: dict[str, Any] = {}
-    section = where.split(".")[-1].strip("[]")
     for key, value in values.items():
         if key not in known:
             raise ConfigError(f"{where}: unknown key {key!r}; known keys: {', '.join(known)}")
@@ -164,9 +173,7 @@ def _section(cls: type, values: Mapping[str, Any], where: str) -> Any:
         else:
             ok = isinstance(value, type(default))
         if not ok:
-            raise ConfigError(
-                f"{where}.{key}: expected {type(default).__name__}, got {value!r}"
-            )
+            raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
         choices = _CHOICES.get((section, key))
         if choices and value not in choices:
             raise ConfigError(f"{where}.{key}: {value!r} is not one of {', '.join(choices)}")
@@ -181,7 +188,7 @@ def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> Audit
     for key, value in data.items():
         if key == "topics":
             if not isinstance(value, Mapping):
-                raise ConfigError(f"{where}: [topics] must be a table of role = \"topic\"")
+                raise ConfigError(f'{where}: [topics] must be a table of role = "topic"')
             topics = dict(cfg.topics)
             for role_name, topic in value.items():
                 if not isinstance(topic, str) or not topic:
@@ -191,7 +198,7 @@ def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> Audit
         elif key in _SECTIONS:
             if not isinstance(value, Mapping):
                 raise ConfigError(f"{where}: [{key}] must be a table")
-            changes[key] = _section(_SECTIONS[key], value, f"{where}: [{key}]")
+            changes[key] = _section(_SECTIONS[key], value, f"{where}: [{key}]", key)
         elif key == "rules":
             if not isinstance(value, Mapping):
                 raise ConfigError(f"{where}: [rules.PACK] tables hold rule-pack parameters")

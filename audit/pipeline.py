@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import platform
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,7 +30,7 @@ from datalog.findings import Finding
 from datalog.vocab import LightState, Severity
 from reports import write_reports
 from reports.errors import ReportError
-from reports.model import BagReport
+from reports.model import BagReport, summary_counts
 
 OFFLINE_LIGHT_SOURCE = "offline/traffic_light"
 _SEVERITY_RANK = {Severity.INFO: 0, Severity.WARNING: 1, Severity.ERROR: 2}
@@ -204,10 +205,7 @@ def _frames_to_reason(
 def _scenes(tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig) -> dict[int, Any]:
     from audit.scenes import scene_at
 
-    return {
-        i: scene_at(tables, f)
-        for i, f in enumerate(findings[: cfg.report.max_pictures])
-    }
+    return {i: scene_at(tables, f) for i, f in enumerate(findings[: cfg.report.max_pictures])}
 
 
 def _coverage(tables: LogTables) -> dict[str, Any]:
@@ -238,35 +236,36 @@ def _summary(
     n_reasoned: int,
     derivations: Any,
 ) -> dict[str, Any]:
-    per_rule: dict[str, int] = {}
-    per_source: dict[str, int] = {}
-    for f in findings:
-        per_rule[f.rule_id] = per_rule.get(f.rule_id, 0) + 1
-        per_source[f.source] = per_source.get(f.source, 0) + 1
     stats = getattr(derivations, "stats", {}) or {}
-    return {
-        "bag": tables.bag,
-        "input": str(path),
-        "findings": len(findings),
-        "findings_at_or_above_threshold": sum(
-            1
-            for f in findings
-            if _SEVERITY_RANK[f.severity] >= _SEVERITY_RANK[Severity(cfg.report.min_severity)]
-        ),
-        "per_rule": per_rule,
-        "per_source": per_source,
-        "frames": tables.n_frames,
-        "frames_reasoned": n_reasoned,
-        "invoke": cfg.invoke.mode,
-        "rule_packs": list(cfg.rules),
-        "claim_sources": sorted([*tables.light_claims, *tables.object_claims]),
-        "coverage": _coverage(tables),
-        "junctions_approximated": tables.junctions_approximated,
-        "warnings": list(tables.warnings),
-        "timings_s": dict(laps),
-        "reasoning_stats": {k: v for k, v in dict(stats).items() if _jsonable(v)},
-        "versions": _versions(),
-    }
+    threshold = _SEVERITY_RANK[Severity(cfg.report.min_severity)]
+    summary: dict[str, Any] = dict(summary_counts(findings))
+    summary.update(
+        {
+            "bag": tables.bag,
+            "per_rule": dict(Counter(f.rule_id for f in findings)),
+            "per_source": dict(Counter(f.source for f in findings)),
+            "findings_at_or_above_threshold": sum(
+                1 for f in findings if _SEVERITY_RANK[f.severity] >= threshold
+            ),
+            "inputs": {
+                "path": str(path),
+                "rule_packs": list(cfg.rules),
+                "claim_sources": sorted([*tables.light_claims, *tables.object_claims]),
+                "invoke": cfg.invoke.mode,
+                "perception": cfg.perception.enabled,
+            },
+            "frames_total": tables.n_frames,
+            "frames_reasoned": n_reasoned,
+            "coverage": _coverage(tables),
+            "junctions_approximated": tables.junctions_approximated,
+            "warnings": list(tables.warnings),
+            "run_time_s": round(sum(laps.values()), 3),
+            "timings_s": dict(laps),
+            "reasoning_stats": {k: v for k, v in dict(stats).items() if _jsonable(v)},
+            "versions": _versions(),
+        }
+    )
+    return summary
 
 
 def _jsonable(v: object) -> bool:

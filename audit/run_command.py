@@ -48,24 +48,47 @@ and <out>/run-summary.json over all logs (for nightly jobs).
 
 def _setup_run(p: argparse.ArgumentParser) -> None:
     p.epilog = RUN_EPILOG
-    p.add_argument("logs", nargs="+", metavar="LOG", type=Path,
-                   help="ROS1 .bag, rosbag2 folder, or bare .mcap / .db3 file")
-    p.add_argument("--out", type=Path, default=Path("audit-out"),
-                   help="output folder (default: audit-out)")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        type=Path,
+        help="ROS1 .bag, rosbag2 folder, or bare .mcap / .db3 file",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("audit-out"), help="output folder (default: audit-out)"
+    )
     p.add_argument("--config", type=Path, help="TOML config file (docs/config.md)")
-    p.add_argument("--rules", nargs="+", metavar="PACK",
-                   help="rule packs to run (default: all built-in; see audit list-rules)")
-    p.add_argument("--topic", action="append", default=[], metavar="ROLE=NAME",
-                   help="remap a role of the log contract to a topic (repeatable)")
-    p.add_argument("--perception", action="store_true",
-                   help="run the offline traffic-light model; adds claim stream "
-                        "offline/traffic_light")
-    p.add_argument("--invoke", choices=("always", "uncertainty"),
-                   help="reason on every frame, or only where model uncertainty passes the "
-                        "threshold (needs --perception)")
-    p.add_argument("--threshold", metavar="dynamic|VALUE",
-                   help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
-                        "default) or a number")
+    p.add_argument(
+        "--rules",
+        nargs="+",
+        metavar="PACK",
+        help="rule packs to run (default: all built-in; see audit list-rules)",
+    )
+    p.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="ROLE=NAME",
+        help="remap a role of the log contract to a topic (repeatable)",
+    )
+    p.add_argument(
+        "--perception",
+        action="store_true",
+        help="run the offline traffic-light model; adds claim stream offline/traffic_light",
+    )
+    p.add_argument(
+        "--invoke",
+        choices=("always", "uncertainty"),
+        help="reason on every frame, or only where model uncertainty passes the "
+        "threshold (needs --perception)",
+    )
+    p.add_argument(
+        "--threshold",
+        metavar="dynamic|VALUE",
+        help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
+        "default) or a number",
+    )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -122,8 +145,12 @@ class _Progress:
 
     def __call__(self, stage: str) -> None:
         if not self.quiet:
-            print(f"[{self.index}/{self.total}] {self.name}: {stage} "
-                  f"({time.perf_counter() - self.t0:.1f} s)", file=sys.stderr, flush=True)
+            print(
+                f"[{self.index}/{self.total}] {self.name}: {stage} "
+                f"({time.perf_counter() - self.t0:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -157,29 +184,37 @@ def run(args: argparse.Namespace) -> int:
             continue
         counted = result.count_at_or_above(cfg.report.min_severity)
         with_findings += counted > 0
-        bags.append({
-            "input": str(outcome.path),
-            "status": "ok",
-            "bag": result.report.bag,
-            "output": str(args.out / result.report.bag),
-            "findings": len(result.findings),
-            "findings_at_or_above_threshold": counted,
-            "frames": result.n_frames,
-            "frames_reasoned": result.frames_reasoned,
-            "seconds": round(sum(result.timings_s.values()), 3),
-        })
+        bags.append(
+            {
+                "input": str(outcome.path),
+                "status": "ok",
+                "bag": result.report.bag,
+                "output": str(args.out / result.report.bag),
+                "findings": len(result.findings),
+                "findings_at_or_above_threshold": counted,
+                "frames": result.n_frames,
+                "frames_reasoned": result.frames_reasoned,
+                "seconds": round(sum(result.timings_s.values()), 3),
+            }
+        )
         if not args.quiet:
-            print(f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
-                  f"frames -> {args.out / result.report.bag}/report.md", file=sys.stderr)
+            print(
+                f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
+                f"frames -> {args.out / result.report.bag}/report.md",
+                file=sys.stderr,
+            )
     code = 2 if failed else (1 if with_findings else 0)
-    _write_json_atomic(args.out / "run-summary.json", {
-        "exit_code": code,
-        "logs": len(logs),
-        "failed": failed,
-        "logs_with_findings": with_findings,
-        "min_severity": cfg.report.min_severity,
-        "bags": bags,
-    })
+    _write_json_atomic(
+        args.out / "run-summary.json",
+        {
+            "exit_code": code,
+            "logs": len(logs),
+            "failed": failed,
+            "logs_with_findings": with_findings,
+            "min_severity": cfg.report.min_severity,
+            "bags": bags,
+        },
+    )
     return code
 
 
@@ -210,10 +245,14 @@ def _pack_or_config_error(load: Any, name: str) -> Any:
 
 
 def _setup_explain(p: argparse.ArgumentParser) -> None:
-    p.add_argument("rule", metavar="RULE", help="a rule id such as traffic_light.green_contradicted")
+    p.add_argument(
+        "rule", metavar="RULE", help="a rule id such as traffic_light.green_contradicted"
+    )
 
 
-@command("explain", "Explain one rule: defaults, exceptions, parameters, rule text.", _setup_explain)
+@command(
+    "explain", "Explain one rule: defaults, exceptions, parameters, rule text.", _setup_explain
+)
 def explain_cmd(args: argparse.Namespace) -> int:
     from datalog import explain_rule
     from datalog.errors import RuleError
@@ -232,10 +271,19 @@ def _setup_eval(p: argparse.ArgumentParser) -> None:
         "manifest (default: <log>.manifest.csv beside the log, written by `audit simulate`).\n"
         "Writes <out>/eval.csv and <out>/eval.md.\n"
     )
-    p.add_argument("--manifest", type=Path, action="append", default=[],
-                   help="manifest CSV (one per LOG, in order; default: beside the log)")
-    p.add_argument("--tolerance-frames", type=int, default=5,
-                   help="frames by which a finding may miss an error's range (default: 5)")
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        action="append",
+        default=[],
+        help="manifest CSV (one per LOG, in order; default: beside the log)",
+    )
+    p.add_argument(
+        "--tolerance-frames",
+        type=int,
+        default=5,
+        help="frames by which a finding may miss an error's range (default: 5)",
+    )
 
 
 def _manifest_for(log: Path, given: Sequence[Path], index: int) -> Path:
@@ -268,9 +316,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
         progress.start(log)
         result = audit_bag(log, cfg, progress)
         write_reports(args.out, result.report)
-        table = score_incidents(
-            result.findings, manifest, tolerance_frames=args.tolerance_frames
-        )
+        table = score_incidents(result.findings, manifest, tolerance_frames=args.tolerance_frames)
         table.insert(0, "bag", result.report.bag)
         tables.append(table)
     full = pd.concat(tables, ignore_index=True)
