@@ -17,3 +17,7 @@ class ConfigError(AuditError):
 
 class SimulationError(AuditError):
     """The simulator cannot run (SUMO missing, unknown scenario, unwritable output)."""
+
+
+class EvaluationError(AuditError):
+    """A manifest or an evaluation output cannot be read or written: names the file."""

@@ -7,6 +7,7 @@ sequential driver the CLI uses, and writes each bag's reports.
 
 from __future__ import annotations
 
+import dataclasses
 import platform
 import time
 from collections import Counter
@@ -22,7 +23,13 @@ from audit import __version__
 from audit.config import AuditConfig
 from audit.errors import ConfigError, IngestError
 from audit.ingest import read_log
-from audit.ingest.tables import LIGHT_CLAIM_COLUMNS, LogTables, Role
+from audit.ingest.tables import (
+    LIGHT_CLAIM_COLUMNS,
+    LIGHT_CLAIM_ROLES,
+    OBJECT_CLAIM_ROLES,
+    LogTables,
+    Role,
+)
 from audit.signals import build_clusters, build_events, build_facts
 from datalog import build_findings, frame_verdicts, load_pack, reason
 from datalog.errors import RuleError
@@ -31,6 +38,7 @@ from datalog.vocab import LightState, Severity
 from reports import write_reports
 from reports.errors import ReportError
 from reports.model import BagReport, summary_counts
+from reports.registry import WriteOptions
 
 OFFLINE_LIGHT_SOURCE = "offline/traffic_light"
 _SEVERITY_RANK = {Severity.INFO: 0, Severity.WARNING: 1, Severity.ERROR: 2}
@@ -126,6 +134,10 @@ def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) ->
     )
 
 
+def write_options(cfg: AuditConfig) -> WriteOptions:
+    return WriteOptions(birdseye=cfg.report.birdseye, max_pictures=cfg.report.max_pictures)
+
+
 def _load_pack(name: str, cfg: AuditConfig) -> Any:
     try:
         return load_pack(name, cfg.rule_params.get(name))
@@ -215,6 +227,7 @@ def _coverage(tables: LogTables) -> dict[str, Any]:
         if cov is None:
             continue
         out[role.value] = {
+            "kind": _role_kind(role),
             "topic": cov.topic,
             "present": cov.present,
             "usable": cov.usable,
@@ -227,6 +240,14 @@ def _coverage(tables: LogTables) -> dict[str, Any]:
     return out
 
 
+def _role_kind(role: Role) -> str:
+    if role in (Role.TRUTH_LIGHT, Role.TRUTH_OBJECTS, Role.LIGHT_STATUS):
+        return "ground_truth"
+    if role in (*LIGHT_CLAIM_ROLES, *OBJECT_CLAIM_ROLES):
+        return "claim"
+    return "evidence"
+
+
 def _summary(
     path: Path,
     tables: LogTables,
@@ -236,7 +257,7 @@ def _summary(
     n_reasoned: int,
     derivations: Any,
 ) -> dict[str, Any]:
-    stats = getattr(derivations, "stats", {}) or {}
+    stats = derivations.stats
     threshold = _SEVERITY_RANK[Severity(cfg.report.min_severity)]
     summary: dict[str, Any] = dict(summary_counts(findings))
     summary.update(
@@ -261,7 +282,9 @@ def _summary(
             "warnings": list(tables.warnings),
             "run_time_s": round(sum(laps.values()), 3),
             "timings_s": dict(laps),
-            "reasoning_stats": {k: v for k, v in dict(stats).items() if _jsonable(v)},
+            "reasoning_stats": {
+                k: v for k, v in dataclasses.asdict(stats).items() if _jsonable(v)
+            },
             "versions": _versions(),
         }
     )
@@ -314,7 +337,7 @@ def run_audit(
             progress.start(path)
         try:
             result = audit_bag(path, cfg, progress)
-            written = write_reports(out, result.report)
+            written = write_reports(out, result.report, options=write_options(cfg))
         except (IngestError, ReportError) as err:
             outcomes.append(BagOutcome(path, None, error=str(err)))
             continue

@@ -305,7 +305,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from audit.evaluate import read_manifest, score_incidents, write_eval
-    from audit.pipeline import audit_bag
+    from audit.pipeline import audit_bag, write_options
     from reports import write_reports
 
     cfg = build_config(args)
@@ -315,7 +315,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
         manifest = read_manifest(_manifest_for(log, args.manifest, i))
         progress.start(log)
         result = audit_bag(log, cfg, progress)
-        write_reports(args.out, result.report)
+        write_reports(args.out, result.report, options=write_options(cfg))
         table = score_incidents(result.findings, manifest, tolerance_frames=args.tolerance_frames)
         table.insert(0, "bag", result.report.bag)
         tables.append(table)

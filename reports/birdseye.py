@@ -15,6 +15,7 @@ SIZE_PX = 480
 _MARGIN_PX = 10
 
 # BGR colours
+Colour = tuple[int, int, int]
 _BACKGROUND = (245, 245, 245)
 _JUNCTION = (200, 200, 200)
 _JUNCTION_EDGE = (150, 150, 150)
@@ -26,9 +27,9 @@ _TEXT = (40, 40, 40)
 KIND_COLOURS: dict[BoxKind, tuple[int, int, int]] = {
     BoxKind.VEHICLE: (90, 90, 90),
     BoxKind.PEDESTRIAN: (60, 160, 60),
-    BoxKind.OTHER: (140, 60, 140),
+    BoxKind.OTHER: (20, 100, 160),  # brown
     BoxKind.CLAIMED: (180, 130, 40),
-    BoxKind.MISSING: (40, 40, 200),
+    BoxKind.MISSING: (200, 40, 200),  # magenta: apart from the red stop line
 }
 
 
@@ -53,9 +54,12 @@ def box_corners_m(
 ) -> np.ndarray:
     """The (4, 2) corners of an oriented box, front-left first, counter-clockwise."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    half = np.array(
-        [[length_m, width_m], [-length_m, width_m], [-length_m, -width_m], [length_m, -width_m]]
-    ) / 2.0
+    half = (
+        np.array(
+            [[length_m, width_m], [-length_m, width_m], [-length_m, -width_m], [length_m, -width_m]]
+        )
+        / 2.0
+    )
     rot = np.array([[c, -s], [s, c]])
     return np.asarray(half @ rot.T + np.array([x_m, y_m]))
 
@@ -71,13 +75,19 @@ def _nice_scale_m(view_half_m: float) -> float:
     return best
 
 
-def _draw_legend(img: np.ndarray, kinds: list[BoxKind], extra: list[tuple[str, tuple]]) -> None:
+def _draw_legend(img: np.ndarray, kinds: list[BoxKind], extra: list[tuple[str, Colour]]) -> None:
     entries = [("ego", _EGO)] + [(k.value, KIND_COLOURS[k]) for k in kinds] + extra
     y = _MARGIN_PX + 8
     for label, colour in entries:
         cv2.rectangle(img, (_MARGIN_PX, y - 7), (_MARGIN_PX + 14, y + 5), colour, -1)
         cv2.putText(
-            img, label, (_MARGIN_PX + 20, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _TEXT, 1,
+            img,
+            label,
+            (_MARGIN_PX + 20, y + 4),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.4,
+            _TEXT,
+            1,
             cv2.LINE_AA,
         )
         y += 16
@@ -85,16 +95,14 @@ def _draw_legend(img: np.ndarray, kinds: list[BoxKind], extra: list[tuple[str, t
 
 def _draw_scale_bar(img: np.ndarray, view: _View, view_half_m: float) -> None:
     length_m = _nice_scale_m(view_half_m)
-    length_px = int(round(length_m * view.px_per_m))
+    length_px = round(length_m * view.px_per_m)
     y = view.size_px - _MARGIN_PX - 4
     x0 = _MARGIN_PX
     cv2.line(img, (x0, y), (x0 + length_px, y), _TEXT, 2)
     for x in (x0, x0 + length_px):
         cv2.line(img, (x, y - 4), (x, y + 2), _TEXT, 2)
     label = f"{length_m:g} m"
-    cv2.putText(
-        img, label, (x0, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _TEXT, 1, cv2.LINE_AA
-    )
+    cv2.putText(img, label, (x0, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, _TEXT, 1, cv2.LINE_AA)
 
 
 def render_scene(scene: Scene, size_px: int = SIZE_PX) -> np.ndarray:
@@ -106,7 +114,7 @@ def render_scene(scene: Scene, size_px: int = SIZE_PX) -> np.ndarray:
         if len(pts) >= 3:
             cv2.fillPoly(img, [pts], _JUNCTION)
             cv2.polylines(img, [pts], True, _JUNCTION_EDGE, 1, cv2.LINE_AA)
-    extra: list[tuple[str, tuple]] = []
+    extra: list[tuple[str, Colour]] = []
     if scene.region is not None:
         cv2.polylines(img, [view.px(scene.region)], True, _REGION, 2, cv2.LINE_AA)
         extra.append(("search region", _REGION))

@@ -64,15 +64,38 @@ def _summary_section(report: BagReport) -> list[str]:
     return lines
 
 
+# Role groups for the plain-words lines under the coverage table. A coverage entry may say
+# its group in "kind"; else the log contract's role names tell (claims: label_*/perception_*).
+_GROUPS = {
+    "evidence": "Missing evidence, so the rules that need it could not use it",
+    "claim": "Claim streams not in this log (nothing to audit there)",
+    "ground_truth": "Ground truth not in this log (evaluation only; the rules never read it)",
+}
+
+
+def _role_group(role: str, info: Mapping[str, object]) -> str:
+    kind = info.get("kind")
+    if isinstance(kind, str) and kind in _GROUPS:
+        return kind
+    if role.startswith("ground_truth_") or role == "traffic_light_status":
+        return "ground_truth"
+    if role.startswith(("label_", "perception_")):
+        return "claim"
+    return "evidence"
+
+
 def _coverage_section(summary: Mapping[str, object]) -> list[str]:
     lines = ["## Evidence coverage", ""]
     coverage = summary.get("coverage")
     if not isinstance(coverage, Mapping) or not coverage:
         return [*lines, "Coverage was not recorded for this run.", ""]
-    lines += ["| role | topic | usable | messages | matched frames | note |", "|---|---|---|---:|---:|---|"]
-    missing: list[str] = []
-    for role, info in coverage.items():
-        info = info if isinstance(info, Mapping) else {}
+    lines += [
+        "| role | topic | usable | messages | matched frames | note |",
+        "|---|---|---|---:|---:|---|",
+    ]
+    missing: dict[str, list[str]] = {group: [] for group in _GROUPS}
+    for role, raw in coverage.items():
+        info: Mapping[str, object] = raw if isinstance(raw, Mapping) else {}
         usable = bool(info.get("usable", info.get("present", False)))
         topic = info.get("topic", "")
         note = str(info.get("error", "")) or ("" if info.get("present", usable) else "not in log")
@@ -81,13 +104,21 @@ def _coverage_section(summary: Mapping[str, object]) -> list[str]:
             f"| {info.get('messages', '')} | {info.get('matched_frames', '')} | {_cell(note)} |"
         )
         if not usable:
-            missing.append(f"{role} ({topic}{': ' + note if note else ''})")
+            missing[_role_group(str(role), info)].append(
+                f"{role} ({topic}{': ' + note if note else ''})"
+            )
     lines.append("")
-    if missing:
-        lines.append("Missing evidence, so the rules that need it could not fire: " + "; ".join(missing) + ".")
-    else:
-        lines.append("Every evidence role was served.")
-    lines.append("")
+    for group, items in missing.items():
+        if items:
+            lines += [f"{_GROUPS[group]}: " + "; ".join(items) + ".", ""]
+    if not missing["evidence"]:
+        lines += ["Every evidence role was served.", ""]
+    if summary.get("junctions_approximated") is True:
+        lines += [
+            "Junctions were approximated around traffic-light trigger volumes "
+            "(the log has no junction topic).",
+            "",
+        ]
     warnings = summary.get("warnings")
     if isinstance(warnings, Sequence) and not isinstance(warnings, str) and warnings:
         lines += ["Warnings:", ""] + [f"- {w}" for w in warnings] + [""]
@@ -98,7 +129,7 @@ def _explanation(text: str) -> list[str]:
     return [f"> {line}" if line else ">" for line in text.split("\n")]
 
 
-def _incident(n: int, f: Finding, picture: str | None) -> list[str]:
+def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> list[str]:
     chain = CHAIN_SEP.join(f.chain) if f.chain else "(none recorded)"
     lines = [
         f"### {n}. `{f.rule_id}` on `{f.source}`",
@@ -114,7 +145,17 @@ def _incident(n: int, f: Finding, picture: str | None) -> list[str]:
     ]
     if picture is not None:
         lines += [f"![bird's-eye view of finding {n}]({picture})", ""]
+    elif missing_note:
+        lines += [f"_{missing_note}_", ""]
     return lines
+
+
+def _missing_picture_note(index: int, options: WriteOptions) -> str:
+    if not options.birdseye:
+        return ""
+    if index >= options.max_pictures:
+        return "No picture: the picture cap was reached."
+    return "No picture: no scene was recorded for this incident."
 
 
 @register_writer("markdown")
@@ -137,15 +178,16 @@ def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> li
         lines += ["None.", ""]
     elif not options.birdseye:
         lines += ["Bird's-eye pictures are switched off for this run.", ""]
-    elif len(with_scene) > len(pictures):
+    elif len(report.findings) > options.max_pictures:
+        # the pipeline may hand scenes for the first max_pictures findings only: count findings
         lines += [
             f"Pictures are capped at {options.max_pictures}: {len(pictures)} of "
-            f"{len(with_scene)} incidents with a scene are drawn.",
+            f"{len(report.findings)} incidents are drawn.",
             "",
         ]
     lines.append(f"Machine-readable: [{FINDINGS_CSV}]({FINDINGS_CSV}).")
     lines.append("")
     for i, f in enumerate(report.findings):
-        lines += _incident(i, f, pictures.get(i))
+        lines += _incident(i, f, pictures.get(i), _missing_picture_note(i, options))
     write_text(folder / REPORT_MD, "\n".join(lines))
     return [Path(REPORT_MD), *written]

@@ -96,8 +96,9 @@ def finding_row(f: Finding, where: str) -> list[str]:
 
 def _csv_text(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
     buf = io.StringIO(newline="")
-    # QUOTE_MINIMAL with "\n" line ends; embedded newlines, quotes and commas are quoted.
-    writer = csv.writer(buf, lineterminator="\n")
+    # RFC 4180 line ends: with "\r\n" as terminator the csv module quotes every field holding
+    # a "\r" or "\n" (with "\n" alone a bare "\r" would go unquoted and split the record).
+    writer = csv.writer(buf, lineterminator="\r\n")
     writer.writerow(header)
     writer.writerows(rows)
     return buf.getvalue()
@@ -182,6 +183,11 @@ def _read_one(path: Path) -> pd.DataFrame:
 
 
 def _typed(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
+    bad = sorted(set(raw["severity"]) - set(SEVERITY_DTYPE.categories))
+    if bad:
+        raise ReportError(
+            f"{path}: unknown severity {bad}; known: {list(SEVERITY_DTYPE.categories)}"
+        )
     out = pd.DataFrame(index=pd.RangeIndex(len(raw)))
     try:
         for col in FINDING_COLUMNS:
@@ -204,9 +210,6 @@ def _typed(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
                 out[col] = pd.array(list(raw[col]), dtype="string")
     except ValueError as err:
         raise ReportError(f"{path}: column {col!r}: {err}") from err
-    if out["severity"].isna().any():
-        bad = set(raw["severity"][out["severity"].isna()])
-        raise ReportError(f"{path}: unknown severity {sorted(bad)}")
     return out
 
 

@@ -1,0 +1,412 @@
+"""Scoring findings against the simulator's manifest of injected errors, and frame metrics.
+
+Incident level (`score_findings`): a finding matches an injected error when the claim source
+is equal, the error kind fits the finding's rule pack (traffic_light_flip <-> "traffic_light.",
+obstacle_missing <-> "obstacle.") and the frame ranges overlap, widened by `tolerance_frames`
+on each side (and, when the manifest has a `bag` column, the bag is equal). Per rule pack and
+source (plus an "(all)" row per pack):
+
+- ``errors`` / ``errors_evidence``: injected errors, and those marked evidence=true (the log
+  holds the behaviour that lets commonsense see them);
+- ``tp``: evidence errors matched by at least one finding; ``fn``: evidence errors matched by
+  none; ``detected``: errors of either mark matched;
+- ``findings``; ``fp``: findings matching no error at all; ``excused``: findings matching only
+  evidence=false errors (a real error, just not one the rules are expected to see: not an FP);
+- ``precision`` = matched findings / (matched findings + fp), over findings, so an incident
+  split in two findings is not penalised; ``recall`` = tp / errors_evidence;
+  ``recall_all`` = detected / errors. A ratio with a zero denominator is NaN.
+
+Frame level (`score_frames`): accuracy, precision, recall and F1 of "red" against "not red"
+for the paper's Tables 1 and 3 (baseline: the claim; hybrid: the corrected value).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import TypeAlias
+
+import numpy as np
+import pandas as pd
+
+from audit.errors import EvaluationError
+from datalog.findings import Finding, FrameVerdict
+from datalog.vocab import LightState
+
+
+class ErrorKind(StrEnum):
+    TRAFFIC_LIGHT_FLIP = "traffic_light_flip"
+    OBSTACLE_MISSING = "obstacle_missing"
+
+
+# kind -> the rule pack whose findings may match it
+KIND_PACK: dict[ErrorKind, str] = {
+    ErrorKind.TRAFFIC_LIGHT_FLIP: "traffic_light",
+    ErrorKind.OBSTACLE_MISSING: "obstacle",
+}
+MANIFEST_COLUMNS: tuple[str, ...] = (
+    "kind",
+    "source",
+    "start_ns",
+    "end_ns",
+    "first_frame",
+    "last_frame",
+    "evidence",
+)
+EVAL_COLUMNS: tuple[str, ...] = (
+    "pack",
+    "source",
+    "errors",
+    "errors_evidence",
+    "findings",
+    "tp",
+    "fp",
+    "fn",
+    "excused",
+    "detected",
+    "precision",
+    "recall",
+    "recall_all",
+)
+ALL_SOURCES = "(all)"
+EVAL_CSV = "eval.csv"
+EVAL_MD = "eval.md"
+_TRUE = {"true", "1", "yes", "t", "y"}
+_FALSE = {"false", "0", "no", "f", "n"}
+
+
+# --- manifest -----------------------------------------------------------------------------
+
+
+def _parse_bool(value: object, where: str) -> bool:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in _TRUE:
+        return True
+    if text in _FALSE:
+        return False
+    raise EvaluationError(f"{where}: evidence must be true or false, got {value!r}")
+
+
+def check_manifest(table: pd.DataFrame, where: str = "manifest") -> pd.DataFrame:
+    """The manifest with checked columns and dtypes (kind/source string, ints, evidence bool)."""
+    missing = [c for c in MANIFEST_COLUMNS if c not in table.columns]
+    if missing:
+        raise EvaluationError(f"{where}: missing columns {missing}; needs {list(MANIFEST_COLUMNS)}")
+    out = table.copy()
+    kinds = {k.value for k in ErrorKind}
+    bad = sorted(set(map(str, out["kind"])) - kinds)
+    if bad:
+        raise EvaluationError(f"{where}: unknown kind {bad}; kinds are {sorted(kinds)}")
+    out["kind"] = out["kind"].astype(str).astype("string")
+    out["source"] = out["source"].astype(str).astype("string")
+    for col in ("start_ns", "end_ns", "first_frame", "last_frame"):
+        try:
+            out[col] = pd.to_numeric(out[col], errors="raise").astype("int64")
+        except (ValueError, TypeError) as err:
+            raise EvaluationError(f"{where}: column {col!r} must hold integers ({err})") from err
+    out["evidence"] = [
+        _parse_bool(v, f"{where} row {i + 2}") for i, v in enumerate(out["evidence"])
+    ]
+    out["evidence"] = out["evidence"].astype(bool)
+    if "bag" in out.columns:
+        out["bag"] = out["bag"].astype(str).astype("string")
+    bad_rows = out.index[out["last_frame"] < out["first_frame"]].tolist()
+    if bad_rows:
+        raise EvaluationError(f"{where}: last_frame < first_frame in rows {bad_rows}")
+    return out.reset_index(drop=True)
+
+
+def read_manifest(path: str | Path) -> pd.DataFrame:
+    p = Path(path)
+    try:
+        table = pd.read_csv(p, dtype=str, keep_default_na=False)
+    except FileNotFoundError:
+        raise EvaluationError(f"{p}: manifest not found") from None
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError) as err:
+        raise EvaluationError(f"{p}: cannot read manifest ({err})") from err
+    except pd.errors.EmptyDataError:
+        raise EvaluationError(f"{p}: manifest is empty (no header)") from None
+    return check_manifest(table, str(p))
+
+
+# --- incident matching --------------------------------------------------------------------
+
+
+def findings_table(findings: Sequence[Finding] | pd.DataFrame) -> pd.DataFrame:
+    """The columns matching needs (bag, rule_id, source, first_frame, last_frame)."""
+    cols = ["bag", "rule_id", "source", "first_frame", "last_frame"]
+    if isinstance(findings, pd.DataFrame):
+        missing = [c for c in cols if c not in findings.columns]
+        if missing:
+            raise EvaluationError(f"findings table lacks columns {missing}")
+        table = findings[cols].copy()
+    else:
+        table = pd.DataFrame(
+            [(f.bag, f.rule_id, f.source, f.first_frame, f.last_frame) for f in findings],
+            columns=cols,
+        )
+    table["pack"] = [str(r).split(".", 1)[0] for r in table["rule_id"]]
+    return table.reset_index(drop=True)
+
+
+def match_findings(
+    findings: Sequence[Finding] | pd.DataFrame,
+    manifest: pd.DataFrame,
+    *,
+    tolerance_frames: int = 0,
+) -> list[tuple[int, int]]:
+    """(finding index, manifest row) pairs that match; see the module doc for the test."""
+    if tolerance_frames < 0:
+        raise EvaluationError(f"tolerance_frames must be >= 0, got {tolerance_frames}")
+    ft = findings_table(findings)
+    man = check_manifest(manifest)
+    pairs: list[tuple[int, int]] = []
+    use_bag = "bag" in man.columns
+    for j, err in man.iterrows():
+        pack = KIND_PACK[ErrorKind(str(err["kind"]))]
+        ok = (
+            (ft["pack"] == pack)
+            & (ft["source"].astype(str) == str(err["source"]))
+            & (ft["first_frame"] - tolerance_frames <= int(err["last_frame"]))
+            & (ft["last_frame"] + tolerance_frames >= int(err["first_frame"]))
+        )
+        if use_bag:
+            ok &= ft["bag"].astype(str) == str(err["bag"])
+        pairs += [(int(i), int(j)) for i in np.flatnonzero(ok.to_numpy())]
+    return sorted(pairs)
+
+
+def _ratio(num: int, den: int) -> float:
+    return num / den if den else math.nan
+
+
+def _score_group(
+    pack: str,
+    source: str,
+    f_idx: list[int],
+    e_idx: list[int],
+    evidence: pd.Series,
+    pairs: list[tuple[int, int]],
+) -> dict[str, object]:
+    fs, es = set(f_idx), set(e_idx)
+    local = [(i, j) for i, j in pairs if i in fs and j in es]
+    matched_errors = {j for _, j in local}
+    f_true = {i for i, j in local if bool(evidence[j])}
+    f_any = {i for i, _ in local}
+    ev_errors = {j for j in es if bool(evidence[j])}
+    tp = len(ev_errors & matched_errors)
+    fp = len(fs - f_any)
+    return {
+        "pack": pack,
+        "source": source,
+        "errors": len(es),
+        "errors_evidence": len(ev_errors),
+        "findings": len(fs),
+        "tp": tp,
+        "fp": fp,
+        "fn": len(ev_errors) - tp,
+        "excused": len(f_any - f_true),
+        "detected": len(matched_errors),
+        "precision": _ratio(len(f_true), len(f_true) + fp),
+        "recall": _ratio(tp, len(ev_errors)),
+        "recall_all": _ratio(len(matched_errors), len(es)),
+    }
+
+
+def score_findings(
+    findings: Sequence[Finding] | pd.DataFrame,
+    manifest: pd.DataFrame,
+    *,
+    tolerance_frames: int = 0,
+) -> pd.DataFrame:
+    """Incident-level scores per rule pack and source (EVAL_COLUMNS), "(all)" rows per pack."""
+    ft = findings_table(findings)
+    man = check_manifest(manifest)
+    pairs = match_findings(ft, man, tolerance_frames=tolerance_frames)
+    man_pack = [KIND_PACK[ErrorKind(str(k))] for k in man["kind"]]
+    keys = sorted(
+        set(zip(ft["pack"], ft["source"].astype(str)))
+        | set(zip(man_pack, man["source"].astype(str)))
+    )
+    rows: list[dict[str, object]] = []
+    for pack in sorted({p for p, _ in keys}):
+        for p, source in keys:
+            if p != pack:
+                continue
+            f_idx = [i for i in range(len(ft)) if ft["pack"][i] == p and ft["source"][i] == source]
+            e_idx = [j for j in range(len(man)) if man_pack[j] == p and man["source"][j] == source]
+            rows.append(_score_group(p, source, f_idx, e_idx, man["evidence"], pairs))
+        f_all = [i for i in range(len(ft)) if ft["pack"][i] == pack]
+        e_all = [j for j in range(len(man)) if man_pack[j] == pack]
+        rows.append(_score_group(pack, ALL_SOURCES, f_all, e_all, man["evidence"], pairs))
+    table = pd.DataFrame(rows, columns=list(EVAL_COLUMNS))
+    return _eval_dtypes(table)
+
+
+score_incidents = score_findings  # the name the `audit eval` command uses
+
+
+def _eval_dtypes(table: pd.DataFrame) -> pd.DataFrame:
+    for col in ("pack", "source"):
+        table[col] = table[col].astype("string")
+    for col in ("errors", "errors_evidence", "findings", "tp", "fp", "fn", "excused", "detected"):
+        table[col] = table[col].astype("int64")
+    for col in ("precision", "recall", "recall_all"):
+        table[col] = table[col].astype("float64")
+    return table
+
+
+# --- frame level --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FrameScores:
+    """Red vs not-red over the frames scored."""
+
+    frames: int
+    tp: int
+    fp: int
+    tn: int
+    fn: int
+
+    @property
+    def accuracy(self) -> float:
+        return _ratio(self.tp + self.tn, self.frames)
+
+    @property
+    def precision(self) -> float:
+        return _ratio(self.tp, self.tp + self.fp)
+
+    @property
+    def recall(self) -> float:
+        return _ratio(self.tp, self.tp + self.fn)
+
+    @property
+    def f1(self) -> float:
+        p, r = self.precision, self.recall
+        if math.isnan(p) or math.isnan(r) or p + r == 0:
+            return math.nan
+        return 2 * p * r / (p + r)
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {
+            "frames": self.frames,
+            "tp": self.tp,
+            "fp": self.fp,
+            "tn": self.tn,
+            "fn": self.fn,
+            "accuracy": self.accuracy,
+            "precision": self.precision,
+            "recall": self.recall,
+            "f1": self.f1,
+        }
+
+
+FrameValues: TypeAlias = pd.Series | Sequence[str] | np.ndarray
+
+
+def score_frames(
+    truth: FrameValues,
+    predicted: FrameValues,
+    *,
+    positive: str = LightState.RED.value,
+    frames: Iterable[int] | None = None,
+) -> FrameScores:
+    """Frame-level metrics of `positive` (default "red") against every other value.
+
+    Two Series are aligned on their index (the frame) and scored on the frames both hold;
+    sequences must have equal length. `frames` restricts the score to those frames (the ones
+    where the reasoning applies, as in the paper); it needs Series inputs.
+    """
+    if isinstance(truth, pd.Series) and isinstance(predicted, pd.Series):
+        both = pd.concat([truth.rename("t"), predicted.rename("p")], axis=1, join="inner")
+        if frames is not None:
+            both = both[both.index.isin(list(frames))]
+        t = both["t"].astype(str).to_numpy()
+        p = both["p"].astype(str).to_numpy()
+    else:
+        if frames is not None:
+            raise EvaluationError("score_frames: `frames` needs truth and predicted as Series")
+        t = np.asarray([str(v) for v in truth])
+        p = np.asarray([str(v) for v in predicted])
+        if len(t) != len(p):
+            raise EvaluationError(f"score_frames: {len(t)} truth values, {len(p)} predictions")
+    t_pos, p_pos = t == positive, p == positive
+    return FrameScores(
+        frames=len(t),
+        tp=int(np.sum(t_pos & p_pos)),
+        fp=int(np.sum(~t_pos & p_pos)),
+        tn=int(np.sum(~t_pos & ~p_pos)),
+        fn=int(np.sum(t_pos & ~p_pos)),
+    )
+
+
+def verdict_series(
+    verdicts: Sequence[FrameVerdict], source: str, field: str = "corrected"
+) -> pd.Series:
+    """Per-frame values of one claim stream from frame verdicts: "claimed" is the baseline,
+    "corrected" the hybrid (the logic wins where it disagrees)."""
+    if field not in ("claimed", "inferred", "corrected"):
+        raise EvaluationError(f"verdict_series: field {field!r} is not claimed/inferred/corrected")
+    rows = {v.frame: str(getattr(v, field)) for v in verdicts if v.source == source}
+    return pd.Series(rows, dtype="string", name=field).sort_index()
+
+
+# --- output -------------------------------------------------------------------------------
+
+
+def _fmt(value: object) -> str:
+    if isinstance(value, float):
+        return "n/a" if math.isnan(value) else f"{value:.3f}"
+    return str(value).replace("|", "\\|")
+
+
+def eval_markdown(table: pd.DataFrame) -> str:
+    cols = list(table.columns)
+    lines = [
+        "# Evaluation against the injected-error manifest",
+        "",
+        "| " + " | ".join(cols) + " |",
+        "|" + "|".join("---" for _ in cols) + "|",
+    ]
+    for rec in table.to_dict("records"):
+        lines.append("| " + " | ".join(_fmt(rec[c]) for c in cols) + " |")
+    lines += [
+        "",
+        "tp/fn count errors marked evidence=true; fp counts findings matching no error; "
+        "excused findings match only evidence=false errors. recall is over evidence=true "
+        "errors, recall_all over all errors; precision is over findings.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_eval(out_dir: str | Path, table: pd.DataFrame) -> list[Path]:
+    """eval.csv and eval.md in `out_dir`, each written to a temporary name and renamed."""
+    out = Path(out_dir)
+    paths = [out / EVAL_CSV, out / EVAL_MD]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(paths[0], table.to_csv(index=False, lineterminator="\n"))
+        _atomic_write(paths[1], eval_markdown(table))
+    except OSError as err:
+        raise EvaluationError(f"{out}: cannot write the evaluation ({err})") from err
+    return paths
