@@ -104,6 +104,12 @@ GOVERNING_COLUMNS = {
     "light_id": "int64",  # 0: none
     "stop_dist_m": "float64",  # distance along the ego heading to the stop line; NaN if none
 }
+# Simulator light states (evaluation only), carried forward: one row per frame and light.
+LIGHT_STATUS_COLUMNS = {
+    "frame": "int64",
+    "light_id": "int64",
+    "state": "string",  # a datalog.vocab.LightState value
+}
 JUNCTION_COLUMNS = {
     "junction_id": "int64",
     "signalized": "bool",
@@ -174,6 +180,7 @@ class LogTables:
     truth_objects: pd.DataFrame | None  # OBJECT_COLUMNS; evaluation only
     coverage: dict[Role, RoleCoverage] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    light_status: pd.DataFrame | None = None  # LIGHT_STATUS_COLUMNS; evaluation only
 
     @property
     def n_frames(self) -> int:
@@ -181,4 +188,5 @@ class LogTables:
 
     @property
     def stamps_ns(self) -> np.ndarray:
-        return self.ego["stamp_ns"].to_numpy(dtype=np.int64)
+        stamps: np.ndarray = self.ego["stamp_ns"].to_numpy(dtype=np.int64)
+        return stamps

@@ -1,0 +1,268 @@
+"""Label errors injected into the claim streams, and the manifest that records each one.
+
+Traffic-light flips: runs of 1-3 s where `/labels/traffic_light` says green for a true red or
+red for a true green. A share (`evidence_fraction`) is placed where behaviour contradicts the
+wrong label. Obstacle misses: the scenario's obstacle is left out of `/labels/objects` while
+it is within range of the ego. `evidence` in the manifest is defined from simulator truth
+(docs/simulate.md):
+
+- flip of a true red: the ego stands (< 0.5 m/s) within 30 m of the stop line on every frame
+  of the flip;
+- flip of a true green: the ego crosses that light's stop line at >= 2 m/s during the flip or
+  within 3 s after it;
+- obstacle miss: at least two road users (the ego included) changed lanes on the obstacle's
+  road within 200 m upstream of it during the miss, while within the ego's object range.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from audit.sim.config import SimConfig
+from audit.sim.world import GREEN, RED, Trace
+from datalog.vocab import LightState
+
+LIGHT_SOURCE = "/labels/traffic_light"
+OBJECT_SOURCE = "/labels/objects"
+MANIFEST_COLUMNS = (
+    "kind",
+    "source",
+    "start_ns",
+    "end_ns",
+    "first_frame",
+    "last_frame",
+    "evidence",
+    "light_id",
+    "true_state",
+    "claimed_state",
+    "track_id",
+    "x_m",
+    "y_m",
+    "evidence_detail",
+)
+STAND_SPEED_MPS = 0.5
+STAND_DIST_M = 30.0
+CROSS_SPEED_MPS = 2.0
+CROSS_AFTER_FRAMES = 30  # 3 s at 10 Hz
+MIN_FLIP_FRAMES, MAX_FLIP_FRAMES = 10, 30
+
+
+@dataclass(frozen=True)
+class Injection:
+    kind: str  # traffic_light_flip | obstacle_missing
+    source: str
+    first_frame: int
+    last_frame: int
+    evidence: bool
+    light_id: int = 0
+    true_state: int = -1
+    claimed_state: int = -1
+    track_id: int = 0
+    x_m: float = math.nan
+    y_m: float = math.nan
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class Labels:
+    """What the label streams say per frame, as edits of the truth."""
+
+    light_state: np.ndarray  # int, claimed state per frame
+    obstacle_hidden: np.ndarray  # bool, the obstacle is left out of /labels/objects
+    injections: tuple[Injection, ...]
+
+
+def crossing_frames(trace: Trace) -> dict[int, int]:
+    """Frame -> light id where the ego crosses that light's stop line moving."""
+    out: dict[int, int] = {}
+    frames = trace.frames
+    for k in range(1, len(frames)):
+        prev, cur = frames[k - 1], frames[k]
+        left_light = prev.has_light and (not cur.has_light or cur.light_id != prev.light_id)
+        if left_light and prev.stop_dist_m < 6.0 and cur.ego_speed_mps >= CROSS_SPEED_MPS:
+            out[k] = prev.light_id
+    return out
+
+
+def _flip_evidence(trace: Trace, crossings: dict[int, int], start: int, stop: int) -> bool:
+    f0 = trace.frames[start]
+    if f0.light_state == RED:
+        return all(
+            f.ego_speed_mps < STAND_SPEED_MPS and f.stop_dist_m <= STAND_DIST_M
+            for f in trace.frames[start:stop]
+        )
+    horizon = min(len(trace.frames), stop + CROSS_AFTER_FRAMES)
+    return any(crossings.get(k) == f0.light_id for k in range(start, horizon))
+
+
+def _runs(trace: Trace) -> list[tuple[int, int]]:
+    """Maximal [start, stop) runs of one governing light in one red or green state."""
+    runs: list[tuple[int, int]] = []
+    key_prev: tuple[int, int] | None = None
+    for k, f in enumerate(trace.frames):
+        key = (f.light_id, f.light_state) if f.has_light and f.light_state in (RED, GREEN) else None
+        if key is not None and key == key_prev:
+            runs[-1] = (runs[-1][0], k + 1)
+        elif key is not None:
+            runs.append((k, k + 1))
+        key_prev = key
+    return [r for r in runs if r[1] - r[0] >= MIN_FLIP_FRAMES]
+
+
+def choose_flips(trace: Trace, cfg: SimConfig, rng: np.random.Generator) -> list[tuple[int, int]]:
+    """Non-overlapping [start, stop) flip windows; a share of them where evidence exists."""
+    n_target = round(cfg.flip_rate_per_min * len(trace.frames) * cfg.step_s / 60.0)
+    if cfg.flip_rate_per_min > 0:
+        n_target = max(1, n_target)
+    runs = _runs(trace)
+    if n_target == 0 or not runs:
+        return []
+    crossings = crossing_frames(trace)
+    windows: list[tuple[int, int, bool]] = []
+    for a, b in runs:
+        for length in (MAX_FLIP_FRAMES, 20, MIN_FLIP_FRAMES):
+            for s in range(a, b - length + 1, 5):
+                windows.append((s, s + length, _flip_evidence(trace, crossings, s, s + length)))
+    n_ev = round(n_target * cfg.evidence_fraction)
+    ev = [w for w in windows if w[2]]
+    other = [w for w in windows if not w[2]]
+    chosen: list[tuple[int, int]] = []
+    _take(chosen, ev, n_ev, rng)
+    _take(chosen, other, n_target - len(chosen), rng)
+    _take(chosen, ev + other, n_target - len(chosen), rng)  # too few of one kind: any window
+    return sorted(chosen)
+
+
+def _take(
+    chosen: list[tuple[int, int]],
+    pool: list[tuple[int, int, bool]],
+    want: int,
+    rng: np.random.Generator,
+) -> None:
+    """Add up to `want` windows from `pool` that keep 1 s clear of every chosen one."""
+    added = 0
+    for i in rng.permutation(len(pool)) if pool and want > 0 else []:
+        s, e, _ = pool[int(i)]
+        if all(e + 10 <= cs or s >= ce + 10 for cs, ce in chosen):
+            chosen.append((s, e))
+            added += 1
+            if added >= want:
+                return
+
+
+def inject(trace: Trace, cfg: SimConfig) -> Labels:
+    """Decide every label error of the run (deterministic for the seed)."""
+    rng = np.random.default_rng([cfg.seed, 7])
+    n = len(trace.frames)
+    state = np.array([f.light_state for f in trace.frames], dtype=np.int64)
+    crossings = crossing_frames(trace)
+    injections: list[Injection] = []
+    for s, e in choose_flips(trace, cfg, rng):
+        true = int(state[s])
+        claimed = GREEN if true == RED else RED
+        state[s:e] = claimed
+        evidence = _flip_evidence(trace, crossings, s, e)
+        f = trace.frames[s]
+        reason = "ego stands near the line" if true == RED else "ego crosses on green"
+        injections.append(
+            Injection(
+                "traffic_light_flip",
+                LIGHT_SOURCE,
+                s,
+                e - 1,
+                evidence,
+                light_id=f.light_id,
+                true_state=true,
+                claimed_state=claimed,
+                x_m=f.ego_x_m,
+                y_m=f.ego_y_m,
+                detail=reason if evidence else "",
+            )
+        )
+    hidden = np.zeros(n, dtype=bool)
+    if trace.obstacle is not None and cfg.obstacle_missing:
+        in_range = np.array([any(o.injected for o in f.objects) for f in trace.frames], dtype=bool)
+        hidden = in_range.copy()
+        for a, b in _true_runs(in_range):
+            changers = _visible_lane_changers(trace, a, b)
+            ob = trace.obstacle
+            injections.append(
+                Injection(
+                    "obstacle_missing",
+                    OBJECT_SOURCE,
+                    a,
+                    b - 1,
+                    len(changers) >= 2,
+                    track_id=ob.id,
+                    x_m=ob.x_m,
+                    y_m=ob.y_m,
+                    detail=f"{len(changers)} road users changed lanes around it",
+                )
+            )
+    injections.sort(key=lambda i: (i.first_frame, i.kind))
+    return Labels(state, hidden, tuple(injections))
+
+
+def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    runs: list[tuple[int, int]] = []
+    for k, on in enumerate(mask.tolist()):
+        if on and (not runs or runs[-1][1] != k):
+            runs.append((k, k + 1))
+        elif on:
+            runs[-1] = (runs[-1][0], k + 1)
+    return runs
+
+
+def _visible_lane_changers(trace: Trace, a: int, b: int) -> set[str]:
+    out: set[str] = set()
+    for frame, vid, _from, _to in trace.lane_changes:
+        if not a <= frame < b:
+            continue
+        visible = vid == "ego" or any(o.sumo_id == vid for o in trace.frames[frame].objects)
+        if visible:
+            out.add(vid)
+    return out
+
+
+def write_manifest(path: Path, trace: Trace, labels: Labels) -> Path:
+    """One CSV row per injected error; written to a temporary name, then renamed."""
+    stamps = [f.stamp_ns for f in trace.frames]
+    tmp = path.with_name(f".{path.name}.partial")
+    with tmp.open("w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(MANIFEST_COLUMNS)
+        for i in labels.injections:
+            w.writerow(
+                [
+                    i.kind,
+                    i.source,
+                    stamps[i.first_frame],
+                    stamps[i.last_frame],
+                    i.first_frame,
+                    i.last_frame,
+                    "true" if i.evidence else "false",
+                    i.light_id or "",
+                    _state_name(i.true_state),
+                    _state_name(i.claimed_state),
+                    i.track_id or "",
+                    _num(i.x_m),
+                    _num(i.y_m),
+                    i.detail,
+                ]
+            )
+    os.replace(tmp, path)
+    return path
+
+
+def _state_name(code: int) -> str:
+    return LightState.from_msg(code).value if code >= 0 else ""
+
+
+def _num(v: float) -> str:
+    return "" if math.isnan(v) else f"{v:.2f}"

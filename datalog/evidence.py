@@ -1,0 +1,140 @@
+"""Evidence of the built-in packs: witnesses (vehicle, cluster, light ids) joined to the
+signal facts that carry their distances, speeds and sizes, converted to metres and m/s."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+from datalog.registry import FactIndex, Support, register_pack
+
+WitnessRow = tuple[int, str, int | str]
+
+
+def _rows_at(index: FactIndex, pred: str, frame: int) -> Sequence[tuple[int | str, ...]]:
+    return index.get(pred, {}).get(frame, ())
+
+
+def _ints(values: Iterable[object]) -> list[int]:
+    return [v for v in values if isinstance(v, int) and not isinstance(v, bool)]
+
+
+def _span(values_cm: Sequence[int], scale: float = 0.01) -> dict[str, float] | None:
+    if not values_cm:
+        return None
+    return {"min": round(min(values_cm) * scale, 2), "max": round(max(values_cm) * scale, 2)}
+
+
+def _span_text(span: dict[str, float] | None) -> str:
+    if span is None:
+        return "?"
+    lo, hi = span["min"], span["max"]
+    return f"{lo:.1f}" if abs(hi - lo) < 0.05 else f"{lo:.1f} to {hi:.1f}"
+
+
+def _ids_text(ids: Sequence[int | str]) -> str:
+    return ", ".join(str(i) for i in ids) if ids else "?"
+
+
+def _put(evidence: dict[str, object], key: str, span: dict[str, float] | None) -> None:
+    if span is not None:
+        evidence[f"{key}_min"] = span["min"]
+        evidence[f"{key}_max"] = span["max"]
+
+
+@register_pack("traffic_light")
+def traffic_light_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
+    frames = sorted({r[0] for r in rows})
+    lead_ids = sorted({w for _f, s, w in rows if s in ("red_queue", "green_with_lead")}, key=str)
+    cluster_ids = sorted({w for _f, s, w in rows if s == "red_cross_flow"}, key=str)
+    ego_dist, ego_speed, lead_dist, lead_speed, members = [], [], [], [], []
+    lights: set[int | str] = set()
+    weight_per_frame: dict[int, float] = {}
+    for f, sub, w in rows:
+        lights.update(r[1] for r in _rows_at(index, "governed", f))
+        if sub.startswith("red"):
+            ego_dist += _ints(r[1] for r in _rows_at(index, "ego_waiting", f))
+        else:
+            for r in _rows_at(index, "ego_proceeds", f):
+                ego_dist += _ints([r[1]])
+                ego_speed += _ints([r[2]])
+        weight = 1.0
+        if sub == "red_queue":
+            lead_dist += _ints(r[2] for r in _rows_at(index, "lead_stopped", f) if r[1] == w)
+        elif sub == "green_with_lead":
+            lead_speed += _ints(r[2] for r in _rows_at(index, "lead_proceeds", f) if r[1] == w)
+        elif sub == "red_cross_flow":
+            sizes = _ints(r[2] for r in _rows_at(index, "cross_flow", f) if r[1] == w)
+            members += sizes
+            weight = float(max(sizes, default=1))
+        weight_per_frame[f] = weight_per_frame.get(f, 0.0) + weight
+    evidence: dict[str, object] = {
+        "frames_with_support": len(frames),
+        "sub_rules": sorted({s for _f, s, _w in rows}),
+        "light_ids": sorted(lights, key=str),
+        "lead_track_ids": lead_ids,
+        "cross_cluster_ids": cluster_ids,
+    }
+    _put(evidence, "ego_dist_m", _span(ego_dist))
+    _put(evidence, "ego_speed_mps", _span(ego_speed))
+    _put(evidence, "lead_dist_m", _span(lead_dist))
+    _put(evidence, "lead_speed_mps", _span(lead_speed))
+    if members:
+        evidence["cluster_members_max"] = max(members)
+    text = {
+        "ego_dist_m": _span_text(_span(ego_dist)),
+        "ego_speed_mps": _span_text(_span(ego_speed)),
+        "lead_ids": _ids_text(lead_ids),
+        "lead_dist_m": _span_text(_span(lead_dist)),
+        "lead_speed_mps": _span_text(_span(lead_speed)),
+        "cluster_ids": _ids_text(cluster_ids),
+        "cluster_members": str(max(members)) if members else "?",
+        "light_ids": _ids_text(sorted(lights, key=str)),
+    }
+    weight = sum(weight_per_frame.values()) / max(len(weight_per_frame), 1)
+    return Support(evidence, text, weight)
+
+
+@register_pack("obstacle")
+def obstacle_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
+    cluster_ids = sorted({w for _f, _s, w in rows}, key=str)
+    members: list[int] = []
+    behaviours: set[str] = set()
+    weight_per_frame: dict[int, float] = {}
+    for f, _sub, w in rows:
+        facts = [r for r in _rows_at(index, "lane_change_cluster", f) if r[1] == w]
+        behaviours.update(str(r[2]) for r in facts)
+        sizes = _ints(r[3] for r in facts)
+        members += sizes
+        weight_per_frame[f] = weight_per_frame.get(f, 0.0) + float(max(sizes, default=1))
+    junction = [
+        d
+        for c in cluster_ids
+        for d in _ints(r[1] for r in index.get("cluster_junction_dist", {}).get(c, ()))
+    ]
+    evidence: dict[str, object] = {
+        "frames_with_support": len({r[0] for r in rows}),
+        "cluster_ids": cluster_ids,
+        "behaviours": sorted(behaviours),
+    }
+    if members:
+        evidence["cluster_members_max"] = max(members)
+    _put(evidence, "junction_dist_m", _span(junction))
+    text = {
+        "cluster_ids": _ids_text(cluster_ids),
+        "cluster_members": str(max(members)) if members else "?",
+        "behaviours": ", ".join(b.replace("_", " ") for b in sorted(behaviours)) or "?",
+        "junction_dist_m": _span_text(_span(junction)) if junction else "more than the limit",
+    }
+    weight = sum(weight_per_frame.values()) / max(len(weight_per_frame), 1)
+    return Support(evidence, text, weight)
+
+
+def generic_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
+    """For user packs without an evidence function: the witnesses themselves."""
+    witnesses = sorted({w for _f, _s, w in rows}, key=str)
+    per_frame: dict[int, set[int | str]] = {}
+    for f, _s, w in rows:
+        per_frame.setdefault(f, set()).add(w)
+    weight = sum(len(v) for v in per_frame.values()) / max(len(per_frame), 1)
+    evidence: dict[str, object] = {"witnesses": witnesses, "frames_with_support": len(per_frame)}
+    return Support(evidence, {}, weight)

@@ -1,0 +1,68 @@
+"""`audit explain RULE`: a rule's description, defaults, exceptions, parameters and text."""
+
+from __future__ import annotations
+
+from datalog.errors import RuleError
+from datalog.lint import Atom, ParsedRule
+from datalog.registry import RulePack, list_packs, load_pack
+
+
+def _depends(pack: RulePack, head: str) -> list[ParsedRule]:
+    """The rules deriving `head` and everything they use, in file order."""
+    needed, todo = set(), [head]
+    while todo:
+        pred = todo.pop()
+        if pred in needed:
+            continue
+        needed.add(pred)
+        for rule in pack.rules:
+            if rule.head.pred == pred:
+                todo.extend(b.pred for b in rule.body if isinstance(b, Atom))
+    return [r for r in pack.rules if r.head.pred in needed]
+
+
+def _find(rule_id: str) -> tuple[RulePack, str]:
+    pack_name, _, local = rule_id.partition(".")
+    if pack_name not in list_packs() or not local:
+        raise RuleError(f"unknown rule {rule_id!r}; `audit list-rules` lists them")
+    return load_pack(pack_name), local
+
+
+def explain_rule(rule_id: str) -> str:
+    """Plain text for a violation rule ("traffic_light.green_contradicted") or a sub-rule."""
+    pack, local = _find(rule_id)
+    spec = pack.rule(rule_id)
+    sub = pack.subrule(local)
+    if spec is None and sub is None:
+        raise RuleError(f"unknown rule {rule_id!r} in pack {pack.name}")
+    head = spec.head if spec else sub.head if sub else ""
+    lines = [rule_id, "=" * len(rule_id), ""]
+    if spec:
+        lines += [
+            spec.description,
+            f"severity: {spec.severity.value}; "
+            f"claimed {spec.claimed!r}, inferred {spec.inferred!r}",
+            "",
+        ]
+    else:
+        assert sub is not None
+        lines += [sub.description, ""]
+    rules = _depends(pack, head)
+    used = {r.head.pred for r in rules}
+    subs = [s for s in pack.subrules if s.head in used]
+    if subs:
+        lines.append("Defaults:")
+        lines += [f"  {pack.name}.{s.id}: {s.description}" for s in subs]
+    exceptions = [e for e in pack.exceptions if e.id in used]
+    if exceptions:
+        lines.append("Exceptions (abnormality predicates):")
+        lines += [f"  {e.id}: {e.description}" for e in exceptions]
+    if pack.param_specs:
+        lines.append("Parameters:")
+        lines += [
+            f"  {p.name} = {pack.params[p.name]} {p.unit} (default {p.default}): {p.description}"
+            for p in pack.param_specs
+        ]
+    lines += ["", f"Rules ({pack.path.name}, parameters substituted):"]
+    lines += [f"  {r.line:3d}  {r.text}" for r in rules]
+    return "\n".join(lines) + "\n"

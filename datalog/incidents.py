@@ -1,0 +1,169 @@
+"""Derivations into findings: incidents (runs of frames), evidence, confidence, explanations.
+
+Confidence of an incident = coverage × agreement, where
+- coverage is the fraction of frames in [first_frame, last_frame] on which the rule fired
+  (below 1 only when `gap_frames` > 0 bridged frames without it), and
+- agreement = 1 − 0.5^k, with k the mean number of independent vehicles supporting each
+  firing frame: a lead-vehicle witness counts 1, a cluster witness counts its members, a
+  "no lead" default counts 1 (the ego alone). One lead vehicle gives 0.5, a lead plus a
+  cross-flow cluster of 5 gives 0.98: collective behaviour is stronger evidence.
+"""
+
+from __future__ import annotations
+
+import string
+from collections import Counter
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from datalog.engine import Row
+from datalog.errors import RuleError
+from datalog.evidence import generic_evidence
+from datalog.findings import Finding, FrameVerdict
+from datalog.reason import Derivations, Violation
+from datalog.registry import FactIndex, RulePack, RuleSpec
+from datalog.vocab import LightState
+
+
+def index_facts(
+    facts: Mapping[str, Sequence[Row]], preds: Sequence[str]
+) -> dict[str, dict[int | str, list[Row]]]:
+    """Predicate -> first argument -> rows, for the evidence lookups."""
+    index: dict[str, dict[int | str, list[Row]]] = {}
+    for pred in preds:
+        by_key: dict[int | str, list[Row]] = {}
+        for row in facts.get(pred, ()):
+            by_key.setdefault(row[0], []).append(row)
+        index[pred] = by_key
+    return index
+
+
+def incidents(violations: Sequence[Violation], gap_frames: int = 0) -> list[list[Violation]]:
+    """Runs of one rule on one source where consecutive firings are ≤ gap_frames + 1 apart."""
+    if gap_frames < 0:
+        raise RuleError(f"gap_frames must be 0 or more, got {gap_frames}")
+    groups: dict[tuple[str, str], list[Violation]] = {}
+    for v in violations:
+        groups.setdefault((v.rule_id, v.source), []).append(v)
+    runs: list[list[Violation]] = []
+    for key in sorted(groups):
+        current: list[Violation] = []
+        for v in sorted(groups[key], key=lambda x: x.frame):
+            if current and v.frame - current[-1].frame > gap_frames + 1:
+                runs.append(current)
+                current = []
+            current.append(v)
+        runs.append(current)
+    return runs
+
+
+def _stamp(stamps_ns: np.ndarray, frame: int) -> int:
+    if not 0 <= frame < len(stamps_ns):
+        raise RuleError(f"frame {frame} has no time stamp (stamps_ns holds {len(stamps_ns)})")
+    return int(stamps_ns[frame])
+
+
+class _Fields(dict[str, str]):
+    def __missing__(self, key: str) -> str:
+        raise RuleError(f"explanation field {{{key}}} was not filled by the evidence")
+
+
+def _fill(template: str, fields: Mapping[str, str]) -> str:
+    return string.Formatter().vformat(template, (), _Fields(fields))
+
+
+def _finding(
+    bag: str,
+    pack: RulePack,
+    spec: RuleSpec,
+    run: Sequence[Violation],
+    stamps_ns: np.ndarray,
+    index: FactIndex,
+) -> Finding:
+    first, last = run[0].frame, run[-1].frame
+    rows = [(v.frame, sub, w) for v in run for sub, w in v.support]
+    support = (pack.evidence or generic_evidence)(rows, index)
+    coverage = len(run) / (last - first + 1)
+    confidence = round(coverage * (1.0 - 0.5**support.weight), 4)
+    counts = Counter(sub for _f, sub, _w in rows)
+    order = {s.id: i for i, s in enumerate(pack.subrules)}  # ties: the pack's own order
+    subs = sorted(counts, key=lambda s: (-counts[s], order.get(s, len(order)), s))
+    chain = (*(f"{pack.name}.{s}" for s in subs), spec.id)
+    fields = {
+        **support.text,
+        "claimed": spec.claimed,
+        "inferred": spec.inferred,
+        "first_frame": str(first),
+        "last_frame": str(last),
+        "frames": str(last - first + 1),
+        "source": run[0].source,
+        "rule_id": spec.id,
+    }
+    clauses = [_fill(sub.clause, fields) for s in subs if (sub := pack.subrule(s)) and sub.clause]
+    fields["reasons"] = ", and ".join(clauses) if clauses else "the rule " + spec.id + " fired"
+    evidence = {**support.evidence, "firing_frames": len(run), "coverage": round(coverage, 4)}
+    return Finding(
+        bag=bag,
+        rule_id=spec.id,
+        source=run[0].source,
+        first_frame=first,
+        last_frame=last,
+        start_ns=_stamp(stamps_ns, first),
+        end_ns=_stamp(stamps_ns, last),
+        claimed=spec.claimed,
+        inferred=spec.inferred,
+        confidence=confidence,
+        explanation=_fill(spec.explanation, fields),
+        severity=spec.severity,
+        chain=chain,
+        evidence=evidence,
+    )
+
+
+def build_findings(
+    bag: str,
+    derivations: Derivations,
+    stamps_ns: np.ndarray,
+    facts: Mapping[str, Sequence[Row]],
+    packs: Sequence[RulePack],
+    *,
+    gap_frames: int = 0,
+) -> list[Finding]:
+    """One Finding per incident, ordered by first frame, then rule and source."""
+    findings: list[Finding] = []
+    for pack in packs:
+        derived = derivations.packs.get(pack.name)
+        if derived is None:
+            raise RuleError(f"pack {pack.name} was not part of this reasoning run")
+        index = index_facts(facts, pack.requires)
+        specs = {r.id: r for r in pack.rule_specs}
+        for run in incidents(derived.violations, gap_frames):
+            findings.append(_finding(bag, pack, specs[run[0].rule_id], run, stamps_ns, index))
+    return sorted(findings, key=lambda f: (f.first_frame, f.rule_id, f.source))
+
+
+def frame_verdicts(
+    derivations: Derivations,
+    facts: Mapping[str, Sequence[Row]],
+    stamps_ns: np.ndarray,
+) -> list[FrameVerdict]:
+    """Per light-claim fact: claimed, inferred ("" where no rule applies), corrected.
+
+    The logic wins only where a violation rule fired on that frame and source; where the
+    logic is silent or consistent (a yellow claim during an inferred red) the claim stands.
+    """
+    inferred = derivations.inferred_light()
+    states = {s.value for s in LightState}
+    contradicted = {
+        (v.frame, v.source): v.inferred for v in derivations.violations() if v.inferred in states
+    }
+    verdicts = []
+    for row in sorted(facts.get("claim_light", ()), key=lambda r: (int(r[0]), str(r[1]))):
+        frame, source, claimed = int(row[0]), str(row[1]), str(row[2])
+        logic = inferred.get(frame, "")
+        corrected = contradicted.get((frame, source), claimed)
+        verdicts.append(
+            FrameVerdict(frame, _stamp(stamps_ns, frame), source, claimed, logic, corrected)
+        )
+    return verdicts

@@ -1,0 +1,395 @@
+"""Rule packs: text rules (`<name>.dl`) beside their description (`<name>.toml`), by name.
+
+A pack is registered once under its name (`register_pack` rejects duplicates) with the folder
+holding its two files and the function that turns witnesses into evidence. `load_pack`
+reads both files, checks the parameters, substitutes `{param}` placeholders and lints the
+rules; every fault is a RuleError naming the pack, the file and the key or line.
+"""
+
+from __future__ import annotations
+
+import string
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from datalog.errors import RuleError
+from datalog.lint import ParsedRule, lint_program, parse_program
+from datalog.vocab import SIGNALS, Severity
+
+PACK_DIR = Path(__file__).resolve().parent / "packs"
+
+# Fields every explanation template may use besides the pack's own text_fields.
+GENERIC_FIELDS = frozenset(
+    {"claimed", "inferred", "first_frame", "last_frame", "frames", "source", "rule_id", "reasons"}
+)
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    name: str
+    default: int
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class SubRule:
+    """A default that supports a violation: `head(F, ..., id, Witness)` rows name it."""
+
+    id: str  # the constant in heads, e.g. "red_queue"; its full id is "<pack>.<id>"
+    head: str
+    witness: str  # vehicle | cluster | light | none
+    description: str
+    clause: str  # template for the explanation's reasons
+
+
+@dataclass(frozen=True)
+class ExceptionSpec:
+    id: str  # the abnormality predicate
+    description: str
+
+
+@dataclass(frozen=True)
+class RuleSpec:
+    """A violation rule: its head is `head(F, S, Sub, Witness)`."""
+
+    id: str  # "<pack>.<name>"
+    head: str
+    severity: Severity
+    claimed: str
+    inferred: str
+    description: str
+    explanation: str
+
+
+@dataclass(frozen=True)
+class RuleInfo:
+    """What `audit list-rules` shows for one rule."""
+
+    rule_id: str
+    pack: str
+    severity: Severity
+    description: str
+
+
+@dataclass(frozen=True)
+class Support:
+    """Evidence of one incident, built from its witnesses by the pack's evidence function."""
+
+    evidence: dict[str, object]  # JSON-able
+    text: dict[str, str]  # values of the pack's text_fields for the templates
+    weight: float  # mean number of independent vehicles supporting each frame
+
+
+# (witness rows (F, Sub, W), facts indexed by predicate then first argument) -> Support
+FactIndex = Mapping[str, Mapping[int | str, Sequence[tuple[int | str, ...]]]]
+EvidenceFn = Callable[[Sequence[tuple[int, str, int | str]], FactIndex], Support]
+
+
+@dataclass(frozen=True)
+class RulePack:
+    name: str
+    description: str
+    path: Path  # the .dl file
+    program: str  # rule text with parameters substituted, as handed to the engine
+    rules: tuple[ParsedRule, ...]
+    requires: tuple[str, ...]
+    params: Mapping[str, int]
+    param_specs: tuple[ParamSpec, ...]
+    subrules: tuple[SubRule, ...]
+    exceptions: tuple[ExceptionSpec, ...]
+    rule_specs: tuple[RuleSpec, ...]
+    inferred: str | None  # derived (F, State) predicate: the inferred state per frame
+    text_fields: tuple[str, ...]
+    arities: Mapping[str, int] = field(default_factory=dict)  # derived predicate -> arity
+    evidence: EvidenceFn | None = None
+    source_text: str = ""  # the .dl text before substitution
+
+    def subrule(self, sub_id: str) -> SubRule | None:
+        return next((s for s in self.subrules if s.id == sub_id), None)
+
+    def rule(self, rule_id: str) -> RuleSpec | None:
+        return next((r for r in self.rule_specs if r.id == rule_id), None)
+
+
+@dataclass(frozen=True)
+class _Entry:
+    folder: Path
+    evidence: EvidenceFn | None
+
+
+_REGISTRY: dict[str, _Entry] = {}
+
+
+def register_pack(name: str, folder: Path | None = None) -> Callable[[EvidenceFn], EvidenceFn]:
+    """Decorator registering pack `name` (files in `folder`) with its evidence function."""
+
+    def decorate(fn: EvidenceFn) -> EvidenceFn:
+        _add(name, folder or PACK_DIR, fn)
+        return fn
+
+    return decorate
+
+
+def register_pack_folder(folder: str | Path) -> list[str]:
+    """Register every `<name>.dl`/`<name>.toml` pair of a user folder (generic evidence)."""
+    names = []
+    for dl in sorted(Path(folder).glob("*.dl")):
+        _add(dl.stem, dl.parent, None)
+        names.append(dl.stem)
+    return names
+
+
+def _add(name: str, folder: Path, fn: EvidenceFn | None) -> None:
+    if name in _REGISTRY:
+        raise RuleError(f"rule pack {name!r} is already registered (from {_REGISTRY[name].folder})")
+    _REGISTRY[name] = _Entry(folder, fn)
+
+
+def _entries() -> dict[str, _Entry]:
+    from datalog import evidence  # noqa: F401  (registers the built-in packs)
+
+    return _REGISTRY
+
+
+def list_packs() -> list[str]:
+    return sorted(_entries())
+
+
+def load_pack(name: str | Path, params: Mapping[str, object] | None = None) -> RulePack:
+    """Load a registered pack by name, or the pack at a `.dl`/`.toml` path."""
+    entries = _entries()
+    if isinstance(name, Path) or name.endswith((".dl", ".toml")) or "/" in name:
+        path = Path(name)
+        entry = entries.get(path.stem)
+        fn = entry.evidence if entry and entry.folder == path.parent.resolve() else None
+        return _load(path.stem, path.with_suffix(".dl"), path.with_suffix(".toml"), params, fn)
+    entry = entries.get(name)
+    if entry is None:
+        raise RuleError(f"unknown rule pack {name!r}; known: {', '.join(sorted(entries))}")
+    return _load(
+        name, entry.folder / f"{name}.dl", entry.folder / f"{name}.toml", params, entry.evidence
+    )
+
+
+def _read(path: Path, pack: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise RuleError(f"pack {pack}: cannot read {path}: {err.strerror}") from err
+
+
+def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, Mapping):
+        raise RuleError(f"{where}: [{key}] must be a table")
+    return value
+
+
+def _str(data: Mapping[str, Any], key: str, where: str, default: str | None = None) -> str:
+    value = data.get(key, default)
+    if not isinstance(value, str):
+        raise RuleError(f"{where}: key {key!r} must be a string")
+    return value
+
+
+def _known_keys(data: Mapping[str, Any], allowed: set[str], where: str) -> None:
+    unknown = sorted(set(data) - allowed)
+    if unknown:
+        raise RuleError(f"{where}: unknown key {unknown[0]!r}; accepted: {sorted(allowed)}")
+
+
+def _param_specs(meta: Mapping[str, Any], where: str) -> tuple[ParamSpec, ...]:
+    specs = []
+    for pname, spec in _table(meta, "params", where).items():
+        at = f"{where} [params.{pname}]"
+        _known_keys(spec, {"default", "unit", "description"}, at)
+        default = spec.get("default")
+        if type(default) is not int:
+            raise RuleError(f"{at}: default must be an integer (cm, cm/s, counts)")
+        specs.append(
+            ParamSpec(pname, default, _str(spec, "unit", at), _str(spec, "description", at))
+        )
+    return tuple(specs)
+
+
+def _resolve_params(
+    pack: str, specs: Sequence[ParamSpec], given: Mapping[str, object] | None
+) -> dict[str, int]:
+    values = {s.name: s.default for s in specs}
+    for key, value in (given or {}).items():
+        if key not in values:
+            raise RuleError(f"pack {pack}: unknown parameter {key!r}; known: {sorted(values)}")
+        if type(value) is not int:
+            raise RuleError(f"pack {pack}: parameter {key!r} must be an integer, got {value!r}")
+        values[key] = value
+    return values
+
+
+def _substitute(pack: str, path: Path, text: str, params: Mapping[str, int]) -> str:
+    for _lit, fname, _spec, _conv in string.Formatter().parse(text):
+        if fname is not None and fname not in params:
+            raise RuleError(f"pack {pack}, {path.name}: placeholder {{{fname}}} is no parameter")
+    return text.format_map(params)
+
+
+def _template_fields(template: str) -> set[str]:
+    return {f for _l, f, _s, _c in string.Formatter().parse(template) if f}
+
+
+def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> None:
+    bad = sorted(_template_fields(template) - allowed)
+    if bad:
+        raise RuleError(
+            f"pack {pack}, {where}: template field {{{bad[0]}}} is not an evidence "
+            f"field; known: {sorted(allowed)}"
+        )
+
+
+def _load(
+    name: str,
+    dl_path: Path,
+    toml_path: Path,
+    given: Mapping[str, object] | None,
+    evidence: EvidenceFn | None,
+) -> RulePack:
+    where = toml_path.name
+    try:
+        meta = tomllib.loads(_read(toml_path, name))
+    except tomllib.TOMLDecodeError as err:
+        raise RuleError(f"pack {name}, {where}: {err}") from err
+    _known_keys(
+        meta, {"pack", "params", "subrules", "exceptions", "rules"}, f"pack {name}, {where}"
+    )
+    head = _table(meta, "pack", where)
+    _known_keys(
+        head,
+        {"name", "description", "requires", "inferred", "text_fields"},
+        f"pack {name}, {where} [pack]",
+    )
+    requires = tuple(head.get("requires", ()))
+    for pred in requires:
+        if pred not in SIGNALS:
+            raise RuleError(
+                f"pack {name}, {where}: required predicate {pred!r} is not a signal "
+                "of datalog.vocab.SIGNALS"
+            )
+    specs = _param_specs(meta, f"pack {name}, {where}")
+    params = _resolve_params(name, specs, given)
+    source = _read(dl_path, name)
+    program = _substitute(name, dl_path, source, params)
+    rules = parse_program(name, dl_path.name, program)
+    signal_args = {n: p.args for n, p in SIGNALS.items()}
+    arities = lint_program(name, dl_path.name, rules, signal_args, set(requires))
+    text_fields = tuple(head.get("text_fields", ()))
+    allowed = set(text_fields) | GENERIC_FIELDS
+    subrules = tuple(_subrule(name, where, s, allowed) for s in meta.get("subrules", ()))
+    exceptions = tuple(
+        ExceptionSpec(_str(e, "id", where), _str(e, "description", where, ""))
+        for e in meta.get("exceptions", ())
+    )
+    rule_specs = tuple(_rule_spec(name, where, r, allowed) for r in meta.get("rules", ()))
+    inferred = head.get("inferred")
+    _check_declared(name, where, arities, subrules, exceptions, rule_specs, inferred)
+    return RulePack(
+        name=name,
+        description=_str(head, "description", where, ""),
+        path=dl_path,
+        program=program,
+        rules=tuple(rules),
+        requires=requires,
+        params=params,
+        param_specs=specs,
+        subrules=subrules,
+        exceptions=exceptions,
+        rule_specs=rule_specs,
+        inferred=inferred,
+        text_fields=text_fields,
+        arities=arities,
+        evidence=evidence,
+        source_text=source,
+    )
+
+
+def _subrule(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]) -> SubRule:
+    at = f"{where} [[subrules]]"
+    _known_keys(data, {"id", "head", "witness", "description", "clause"}, f"pack {pack}, {at}")
+    sub = SubRule(
+        id=_str(data, "id", at),
+        head=_str(data, "head", at),
+        witness=_str(data, "witness", at, "none"),
+        description=_str(data, "description", at, ""),
+        clause=_str(data, "clause", at, ""),
+    )
+    _check_template(pack, f"{at} {sub.id}", sub.clause, allowed)
+    return sub
+
+
+def _rule_spec(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]) -> RuleSpec:
+    at = f"{where} [[rules]]"
+    keys = {"id", "head", "severity", "claimed", "inferred", "description", "explanation"}
+    _known_keys(data, keys, f"pack {pack}, {at}")
+    rule_id = _str(data, "id", at)
+    if not rule_id.startswith(f"{pack}."):
+        raise RuleError(f"pack {pack}, {at}: rule id {rule_id!r} must start with '{pack}.'")
+    try:
+        severity = Severity(_str(data, "severity", at, "warning"))
+    except ValueError as err:
+        raise RuleError(
+            f"pack {pack}, {at} {rule_id}: severity must be one of {[s.value for s in Severity]}"
+        ) from err
+    spec = RuleSpec(
+        id=rule_id,
+        head=_str(data, "head", at),
+        severity=severity,
+        claimed=_str(data, "claimed", at),
+        inferred=_str(data, "inferred", at),
+        description=_str(data, "description", at, ""),
+        explanation=_str(data, "explanation", at),
+    )
+    _check_template(pack, f"{at} {rule_id}", spec.explanation, allowed)
+    return spec
+
+
+def _check_declared(
+    pack: str,
+    where: str,
+    arities: Mapping[str, int],
+    subrules: Sequence[SubRule],
+    exceptions: Sequence[ExceptionSpec],
+    rules: Sequence[RuleSpec],
+    inferred: object,
+) -> None:
+    """The heads the toml names exist in the .dl with the arity the reasoning expects."""
+
+    def need(pred: str, arity: int | None, what: str) -> None:
+        if pred not in arities:
+            raise RuleError(f"pack {pack}, {where}: {what} {pred!r} is not derived in the .dl")
+        if arity is not None and arities[pred] != arity:
+            raise RuleError(
+                f"pack {pack}, {where}: {what} {pred!r} must take {arity} arguments "
+                f"(it takes {arities[pred]})"
+            )
+
+    for rule in rules:
+        need(rule.head, 4, f"rule {rule.id} head")
+    for sub in subrules:
+        need(sub.head, None, f"sub-rule {sub.id} head")
+    for exc in exceptions:
+        need(exc.id, None, "exception")
+    if inferred is not None:
+        if not isinstance(inferred, str):
+            raise RuleError(f"pack {pack}, {where}: [pack] inferred must be a predicate name")
+        need(inferred, 2, "inferred")
+
+
+def list_rules() -> list[RuleInfo]:
+    """Every violation rule of every registered pack, with default parameters."""
+    infos: list[RuleInfo] = []
+    for name in list_packs():
+        pack = load_pack(name)
+        infos.extend(RuleInfo(r.id, name, r.severity, r.description) for r in pack.rule_specs)
+    return infos

@@ -1,0 +1,109 @@
+"""The pyDatalog adapter and `reason`: fresh bases, windows, processes, stats."""
+
+from __future__ import annotations
+
+from importlib import metadata
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from test_rules_facts import LABELS, Facts, frames, green_scene, merge, red_queue_scene
+
+from datalog import load_pack, reason
+from datalog.engine import PINNED_VERSION, run_window
+from datalog.reason import split_windows
+
+PROGRAM = "p(F, V) <= a(F, V) & ~b(F)\nb(F) <= c(F, X) & (X > 10)\n"
+
+
+def test_pinned_engine_version() -> None:
+    assert metadata.version("pyDatalog") == PINNED_VERSION
+
+
+def test_run_window_answers_and_counts() -> None:
+    result = run_window(
+        PROGRAM, {"a": [(1, 7), (2, 8), (3, 9)], "c": [(2, 11), (3, 5)]}, [("p", 2)]
+    )
+    assert result.answers["p"] == [(1, 7), (3, 9)]
+    assert result.facts == 5 and result.load_s >= 0 and result.query_s >= 0
+
+
+def test_each_window_starts_from_an_empty_base() -> None:
+    run_window(PROGRAM, {"a": [(1, 7)]}, [("p", 2)])
+    assert run_window(PROGRAM, {"a": [(2, 8)]}, [("p", 2)]).answers["p"] == [(2, 8)]
+
+
+def test_query_of_a_predicate_without_facts_is_empty() -> None:
+    assert run_window(PROGRAM, {}, [("p", 2)]).answers["p"] == []
+
+
+def test_strings_and_negative_ints_round_trip() -> None:
+    result = run_window("q(F, S) <= a(F, S)\n", {"a": [(-5, "/x/y"), (2**40, "é")]}, [("q", 2)])
+    assert result.answers["q"] == [(-5, "/x/y"), (2**40, "é")]
+
+
+def scene() -> Facts:
+    return merge(
+        red_queue_scene(0, 600),
+        green_scene(650, 1000, claim="red"),
+        {"cross_flow": [(f, 4, 3) for f in frames(290, 310)]},
+        {"blocker_ahead": [(f, 9, 100) for f in frames(100, 150)]},
+    )
+
+
+def test_windows_give_the_same_result_as_one_base() -> None:
+    packs = [load_pack("traffic_light")]
+    one = reason(scene(), packs, frames_per_kb=10**6)
+    split = reason(scene(), packs, frames_per_kb=300)
+    assert one.stats.windows == 1 and split.stats.windows == 4
+    assert one.packs == split.packs
+    assert len(one.violations()) == 601 - 51 + 351
+
+
+def test_forked_workers_give_the_same_result() -> None:
+    packs = [load_pack("traffic_light"), load_pack("obstacle")]
+    facts = scene()
+    assert (
+        reason(facts, packs, frames_per_kb=300, workers=2).packs
+        == reason(facts, packs, frames_per_kb=300).packs
+    )
+
+
+def test_stats_count_facts_and_time_phases() -> None:
+    facts = red_queue_scene(0, 99)
+    stats = reason(facts, [load_pack("traffic_light")], frames_per_kb=50).stats
+    assert stats.windows == 2 and stats.facts == sum(len(r) for r in facts.values())
+    assert stats.load_s > 0 and stats.query_s > 0 and stats.wall_s >= stats.load_s
+    assert [w.first_frame for w in stats.per_window] == [0, 50]
+
+
+def test_global_facts_go_to_every_window() -> None:
+    facts: Facts = {
+        "object_source": [("/o",)],
+        "lane_change_cluster": [(5, 1, "x", 3), (15, 1, "x", 3)],
+    }
+    windows = split_windows(facts, ["object_source", "lane_change_cluster"], 10)
+    assert [w[0] for w in windows] == [0, 10]
+    assert all(w[1]["object_source"] == [("/o",)] for w in windows)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    claims=st.lists(
+        st.tuples(st.integers(0, 59), st.sampled_from(["red", "green", "yellow"])), max_size=40
+    ),
+    waiting=st.sets(st.integers(0, 59), max_size=40),
+    proceeding=st.sets(st.integers(0, 59), max_size=40),
+    size=st.integers(1, 61),
+)
+def test_window_size_never_changes_the_derivations(
+    claims: list[tuple[int, str]], waiting: set[int], proceeding: set[int], size: int
+) -> None:
+    facts: Facts = {
+        "governed": [(f, 1, 100) for f in range(60)],
+        "claim_light": [(f, LABELS, s) for f, s in claims],
+        "ego_waiting": [(f, 100) for f in waiting],
+        "lead_stopped": [(f, 3, 0) for f in waiting],
+        "ego_proceeds": [(f, 100, 500) for f in proceeding],
+    }
+    packs = [load_pack("traffic_light")]
+    assert reason(facts, packs, frames_per_kb=size).packs == reason(facts, packs).packs

@@ -1,0 +1,133 @@
+"""traffic_light pack: one test per default and per exception, on hand-written facts."""
+
+from __future__ import annotations
+
+import pytest
+from test_rules_facts import LABELS, Facts, frames, green_scene, merge, red_queue_scene
+
+from datalog import RulePack, load_pack, reason
+
+GREEN = "traffic_light.green_contradicted"
+RED = "traffic_light.red_contradicted"
+
+
+@pytest.fixture(scope="module")
+def pack() -> RulePack:
+    return load_pack("traffic_light")
+
+
+def fired(pack: RulePack, facts: Facts) -> dict[str, set[int]]:
+    out: dict[str, set[int]] = {}
+    for v in reason(facts, [pack]).violations():
+        out.setdefault(v.rule_id, set()).add(v.frame)
+    return out
+
+
+def test_green_claim_during_queue_at_red_is_contradicted(pack: RulePack) -> None:
+    result = reason(red_queue_scene(10, 19), [pack])
+    assert {v.frame for v in result.violations()} == set(frames(10, 19))
+    assert {v.support for v in result.violations()} == {(("red_queue", 17),)}
+    assert set(result.inferred_light().values()) == {"red"}
+
+
+def test_queue_ending_short_of_the_stop_line_is_an_exception(pack: RulePack) -> None:
+    facts = red_queue_scene()
+    facts["lead_stopped"] = [(f, 17, 1500) for f in frames(10, 19)]  # 15 m short of the line
+    assert fired(pack, facts) == {}
+
+
+def test_lead_waiting_deep_inside_the_junction_is_an_exception(pack: RulePack) -> None:
+    facts = red_queue_scene()
+    facts["lead_stopped"] = [(f, 17, -900) for f in frames(10, 19)]
+    assert fired(pack, facts) == {}
+
+
+def test_max_lead_gap_parameter_moves_the_threshold(pack: RulePack) -> None:
+    facts = red_queue_scene()
+    facts["lead_stopped"] = [(f, 17, 1500) for f in frames(10, 19)]
+    wide = load_pack("traffic_light", {"max_lead_gap_cm": 2000})
+    assert fired(wide, facts) == {GREEN: set(frames(10, 19))}
+
+
+def test_blocker_ahead_is_an_exception_on_its_frames_only(pack: RulePack) -> None:
+    facts = merge(red_queue_scene(), {"blocker_ahead": [(f, 99, 200) for f in frames(10, 14)]})
+    assert fired(pack, facts) == {GREEN: set(frames(15, 19))}
+
+
+def cross_scene(members: int = 5) -> Facts:
+    """The ego waits (no lead) while cross cluster 4 flows through the junction."""
+    return {
+        "governed": [(f, 5, 300) for f in frames(30, 39)],
+        "ego_waiting": [(f, 300) for f in frames(30, 39)],
+        "cross_flow": [(f, 4, members) for f in frames(30, 39)],
+        "claim_light": [(f, LABELS, "green") for f in frames(30, 39)],
+    }
+
+
+def test_cross_flow_while_ego_waits_infers_red(pack: RulePack) -> None:
+    result = reason(cross_scene(), [pack])
+    assert {v.frame for v in result.violations()} == set(frames(30, 39))
+    assert {s for v in result.violations() for s in v.support} == {("red_cross_flow", 4)}
+
+
+def test_ego_in_the_cross_cluster_is_an_exception(pack: RulePack) -> None:
+    facts = merge(cross_scene(), {"ego_in_cluster": [(f, 4) for f in frames(30, 39)]})
+    assert fired(pack, facts) == {}
+
+
+def test_a_single_crossing_vehicle_is_not_a_flow(pack: RulePack) -> None:
+    assert fired(pack, cross_scene(members=1)) == {}
+
+
+@pytest.mark.parametrize("lead", [True, False], ids=["with_lead", "free"])
+def test_red_claim_while_everyone_proceeds_is_contradicted(pack: RulePack, lead: bool) -> None:
+    result = reason(green_scene(claim="red", lead=lead), [pack])
+    assert {v.rule_id for v in result.violations()} == {RED}
+    sub = "green_with_lead" if lead else "green_free"
+    assert {s[0] for v in result.violations() for s in v.support} == {sub}
+
+
+def test_moving_cross_traffic_is_an_exception_to_green(pack: RulePack) -> None:
+    facts = merge(
+        green_scene(claim="red"), {"cross_moving": [(f, 33, 700) for f in frames(10, 12)]}
+    )
+    assert fired(pack, facts) == {RED: set(frames(13, 19))}
+
+
+def test_a_stopped_lead_prevents_the_free_green_default(pack: RulePack) -> None:
+    facts = merge(
+        green_scene(claim="red", lead=False),
+        {"lead_stopped": [(f, 8, 2000) for f in frames(10, 19)]},
+    )
+    assert fired(pack, facts) == {}
+
+
+@pytest.mark.parametrize("claim", ["yellow", "off", "unknown"])
+def test_other_claims_are_never_contradicted(pack: RulePack, claim: str) -> None:
+    facts = merge(red_queue_scene(10, 19, claim=claim), green_scene(30, 39, claim=claim))
+    result = reason(facts, [pack])
+    assert result.violations() == []
+    assert result.inferred_light()[10] == "red" and result.inferred_light()[30] == "green"
+
+
+def test_conflicting_evidence_infers_nothing(pack: RulePack) -> None:
+    facts = merge(red_queue_scene(), green_scene(10, 19, claim="green"))
+    result = reason(facts, [pack])
+    assert result.violations() == []
+    assert result.inferred_light() == {}
+
+
+def test_frames_without_a_governing_light_do_not_count(pack: RulePack) -> None:
+    facts = red_queue_scene()
+    facts["governed"] = [(f, 5, 300) for f in frames(15, 19)]
+    assert fired(pack, facts) == {GREEN: set(frames(15, 19))}
+
+
+def test_normal_driving_gives_no_violations(pack: RulePack) -> None:
+    """Identity: claims that agree with the behaviour (red queue, cross flow, drive-through)."""
+    cross = cross_scene(members=4)
+    cross["claim_light"] = [(f, LABELS, "red") for f in frames(30, 39)]
+    facts = merge(red_queue_scene(0, 29, claim="red"), cross, green_scene(100, 199, claim="green"))
+    result = reason(facts, [pack])
+    assert result.violations() == []
+    assert len(result.inferred_light()) == 140

@@ -1,0 +1,71 @@
+"""Bad input: one clear line, non-zero exit, no partial bag."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from audit.cli import main
+from audit.errors import SimulationError
+from audit.ingest.write import BagWriter, Kind, OdometryRecord
+from audit.sim import SimConfig, simulate
+
+
+def test_unknown_scenario_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "x.bag"
+    rc = main(["simulate", "--scenario", "highway", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and "highway" in err[0] and "intersection" in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [("weather", "snow"), ("obstacle", "moose"), ("container", "zip"), ("network", "moon")],
+)
+def test_bad_choices_name_the_key(key: str, value: str, tmp_path: Path) -> None:
+    cfg = SimConfig(out=tmp_path / "x.bag", **{key: value})  # type: ignore[arg-type]
+    with pytest.raises(SimulationError, match=value):
+        simulate(cfg)
+
+
+def test_unwritable_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "missing" / "x.bag"
+    rc = main(["simulate", "--duration", "2", "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "missing" in err[0]
+    assert not out.parent.exists()
+
+
+def test_error_inside_writer_leaves_no_bag(tmp_path: Path) -> None:
+    for name in ("x.bag", "x.mcap"):
+        out = tmp_path / name
+        with pytest.raises(RuntimeError), BagWriter(out) as w:
+            w.add_topic("/odom", Kind.ODOMETRY)
+            w.write("/odom", 1, OdometryRecord(0.0, 0.0, 0.0, 1.0))
+            raise RuntimeError("boom")
+        assert list(tmp_path.iterdir()) == []
+
+
+def test_undeclared_topic_names_it(tmp_path: Path) -> None:
+    with pytest.raises(SimulationError, match="/nowhere"), BagWriter(tmp_path / "x.bag") as w:
+        w.write("/nowhere", 1, OdometryRecord(0.0, 0.0, 0.0, 1.0))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_libsumo_message(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    import builtins
+
+    real_import = builtins.__import__
+
+    def fake(name: str, *args: object, **kwargs: object) -> object:
+        if name == "libsumo":
+            raise ImportError("no libsumo")
+        return real_import(name, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(builtins, "__import__", fake)
+    with pytest.raises(SimulationError, match=r"pip install 'commonsense-audit\[sim\]'"):
+        simulate(SimConfig(out=tmp_path / "x.bag", duration_s=2.0))
+    assert list(tmp_path.iterdir()) == []
