@@ -1,0 +1,329 @@
+"""Container formats: a registry of readers that hand out raw messages topic by topic.
+
+Each format has a probe (does this path look like mine?) and opens a `Container`. A container
+lists its topics (ROS1 connections grouped by topic) and, per topic, yields
+``(receive_ns, decode, rawdata)`` where `decode` turns the raw bytes into a message object.
+
+Why not `rosbags.highlevel.AnyReader` as a whole: it parses every connection's embedded
+definition at open and fails for the whole bag when one cannot be parsed (ROS2 service-event
+schemas). Here each connection gets its own typestore, built lazily from its own definition
+(or the project's default store when the bag embeds none), so one undecodable topic costs
+only that topic. This module, `read.py` and `fastobjects.py` are the only readers of rosbags.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sqlite3
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.rosbag1 import Reader as Reader1
+from rosbags.rosbag2 import Reader as Reader2
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
+
+from audit.errors import IngestError
+from audit.ingest.typestore import make_typestore
+
+Decode = Callable[[bytes], Any]
+
+
+class TopicError(Exception):
+    """One topic cannot be read or decoded; costs that topic only (never leaves ingest)."""
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One topic of a log (all its connections together)."""
+
+    topic: str
+    msgtype: str  # the first connection's type; `msgtypes` lists all
+    msgtypes: tuple[str, ...]
+    msgcount: int
+
+
+class Container(ABC):
+    """An open log. Subclasses wrap one rosbags reader."""
+
+    def __init__(self, path: Path, ros1: bool) -> None:
+        self.path = path
+        self.ros1 = ros1
+        self.notes: list[str] = []  # warnings gathered while reading (fallbacks taken)
+        self._stores: dict[int, Typestore] = {}
+        self._default: Typestore | None = None
+
+    @abstractmethod
+    def connections(self) -> list[Connection]: ...
+
+    @abstractmethod
+    def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]: ...
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Release the files; the base holds none."""
+
+    def channels(self) -> dict[str, Channel]:
+        out: dict[str, Channel] = {}
+        for topic in sorted({c.topic for c in self.connections()}):
+            conns = self._topic_conns(topic)
+            types = tuple(dict.fromkeys(c.msgtype for c in conns))
+            out[topic] = Channel(topic, types[0], types, sum(c.msgcount for c in conns))
+        return out
+
+    def _topic_conns(self, topic: str) -> list[Connection]:
+        return [c for c in self.connections() if c.topic == topic]
+
+    def messages(self, topic: str) -> Iterator[tuple[int, str, Decode, bytes]]:
+        """(receive_ns, msgtype, decode, rawdata) of every message on `topic`, in time order."""
+        conns = self._topic_conns(topic)
+        decoders: dict[int, tuple[str, Decode]] = {}
+        try:
+            for conn, ns, raw in self.raw(conns):
+                key = id(conn)
+                if key not in decoders:
+                    decoders[key] = (conn.msgtype, self.decoder(conn))
+                msgtype, decode = decoders[key]
+                yield ns, msgtype, decode, raw
+        except TopicError:
+            raise
+        except Exception as err:  # any reader failure mid-topic costs this topic only
+            raise TopicError(f"cannot read messages: {_brief(err)}") from err
+
+    def typestore(self, conn: Connection) -> Typestore:
+        """The connection's own types (its embedded definition) or the project default."""
+        key = id(conn)
+        if key not in self._stores:
+            self._stores[key] = self._build_store(conn)
+        return self._stores[key]
+
+    def _build_store(self, conn: Connection) -> Typestore:
+        fmt = conn.msgdef.format
+        if fmt == MessageDefinitionFormat.NONE:
+            if self._default is None:
+                self._default = make_typestore(self.ros1)
+            if conn.msgtype not in self._default.fielddefs:
+                raise TopicError(f"type {conn.msgtype} has no definition in the log")
+            return self._default
+        try:
+            if fmt == MessageDefinitionFormat.MSG:
+                types = get_types_from_msg(conn.msgdef.data, conn.msgtype)
+            else:
+                types = _idl_types(conn.msgdef.data)
+            store = get_typestore(Stores.EMPTY)
+            store.register(types)
+        except Exception as err:
+            raise TopicError(
+                f"cannot parse the definition of {conn.msgtype}: {_brief(err)}"
+            ) from err
+        if conn.msgtype not in store.fielddefs:
+            raise TopicError(f"the log's definition does not define {conn.msgtype}")
+        return store
+
+    def decoder(self, conn: Connection) -> Decode:
+        store = self.typestore(conn)
+        msgtype = conn.msgtype
+        if self.ros1:
+            return lambda raw: store.deserialize_ros1(raw, msgtype)
+        return lambda raw: store.deserialize_cdr(raw, msgtype)
+
+
+def _idl_types(data: str) -> dict[str, Any]:
+    sep = "=" * 80 + "\n"
+    if not data.startswith(f"{sep}IDL: "):
+        return dict(get_types_from_idl(data))
+    types: dict[str, Any] = {}
+    for part in data.split(sep)[1:]:
+        _, idl = part.split("\n", 1)
+        types.update(get_types_from_idl(idl))
+    return types
+
+
+def _brief(err: BaseException) -> str:
+    """One line describing `err` (type and first line of its message)."""
+    text = str(err).strip().splitlines()
+    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+
+
+class _ReaderContainer(Container):
+    """A container around an open rosbags Reader (rosbag1 or rosbag2)."""
+
+    def __init__(self, path: Path, reader: Any, ros1: bool) -> None:
+        super().__init__(path, ros1)
+        self._reader = reader
+        self._conns: list[Connection] = list(reader.connections)
+
+    def connections(self) -> list[Connection]:
+        return self._conns
+
+    def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        if not conns:
+            return iter(())
+        return iter(self._reader.messages(connections=conns))
+
+    def close(self) -> None:
+        # closing a half-broken file must not hide the real error
+        with contextlib.suppress(Exception):
+            self._reader.close()
+
+
+def _open_reader(path: Path, ros1: bool) -> Any:
+    """An open rosbags reader; any failure becomes one IngestError line."""
+    try:
+        reader = Reader1(path) if ros1 else Reader2(path)
+        reader.open()
+    except Exception as err:
+        raise IngestError(f"{path}: cannot open the log: {_brief(err)}") from err
+    return reader
+
+
+class Rosbag2Folder(Container):
+    """A rosbag2 folder; falls back to its bare data files when the folder reads badly.
+
+    rosbags 0.11.9 yields no messages for a folder whose metadata.yaml disagrees with the
+    data file on QoS, and refuses a whole folder for one unsupported serialization format;
+    the bare storage files still read, so those topics are read from them instead.
+    """
+
+    def __init__(self, path: Path) -> None:
+        super().__init__(path, ros1=False)
+        self._files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+        self._bare: list[_ReaderContainer] | None = None
+        try:
+            self._folder: _ReaderContainer | None = _ReaderContainer(
+                path, _open_reader(path, ros1=False), ros1=False
+            )
+        except IngestError as err:
+            if not self._files:
+                raise
+            self._folder = None
+            self.notes.append(f"{path}: folder unreadable ({err}); read its data files instead")
+
+    def _bare_containers(self) -> list[_ReaderContainer]:
+        if self._bare is None:
+            self._bare = [
+                _ReaderContainer(f, _open_reader(f, ros1=False), ros1=False) for f in self._files
+            ]
+        return self._bare
+
+    def connections(self) -> list[Connection]:
+        if self._folder is not None:
+            return self._folder.connections()
+        return [c for b in self._bare_containers() for c in b.connections()]
+
+    def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        raise NotImplementedError  # messages() is overridden
+
+    def messages(self, topic: str) -> Iterator[tuple[int, str, Decode, bytes]]:
+        expected = sum(c.msgcount for c in self._topic_conns(topic))
+        got = 0
+        if self._folder is not None:
+            for item in self._folder.messages(topic):
+                got += 1
+                yield item
+            if got or not expected or not self._files:
+                return
+            self.notes.append(
+                f"{self.path}: topic {topic}: folder yielded 0 of {expected} messages "
+                "(metadata.yaml disagrees with the data file); read the data file instead"
+            )
+        for bare in self._bare_containers():
+            yield from bare.messages(topic)
+
+    def close(self) -> None:
+        for c in [self._folder, *(self._bare or [])]:
+            if c is not None:
+                c.close()
+
+
+# --- the registry ------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Format:
+    name: str
+    probe: Callable[[Path], bool]
+    open: Callable[[Path], Container]
+
+
+_FORMATS: dict[str, Format] = {}
+
+
+def register_format(
+    name: str, probe: Callable[[Path], bool]
+) -> Callable[[Callable[[Path], Container]], Callable[[Path], Container]]:
+    """Register an opener for paths that `probe` accepts; a name registered twice is an error."""
+
+    def deco(opener: Callable[[Path], Container]) -> Callable[[Path], Container]:
+        if name in _FORMATS:
+            raise ValueError(f"input format {name!r} is already registered")
+        _FORMATS[name] = Format(name, probe, opener)
+        return opener
+
+    return deco
+
+
+def list_formats() -> list[str]:
+    return list(_FORMATS)
+
+
+def _head(path: Path, n: int = 16) -> bytes:
+    try:
+        with path.open("rb") as f:
+            return f.read(n)
+    except OSError:
+        return b""
+
+
+def _is_file(path: Path, suffix: str) -> bool:
+    return path.is_file() and path.suffix.lower() == suffix
+
+
+@register_format("ros1", lambda p: _is_file(p, ".bag"))
+def _open_ros1(path: Path) -> Container:
+    return _ReaderContainer(path, _open_reader(path, ros1=True), ros1=True)
+
+
+@register_format("rosbag2", lambda p: p.is_dir() and (p / "metadata.yaml").is_file())
+def _open_rosbag2(path: Path) -> Container:
+    return Rosbag2Folder(path)
+
+
+@register_format("mcap", lambda p: _is_file(p, ".mcap"))
+def _open_mcap(path: Path) -> Container:
+    if not _head(path, 8).startswith(b"\x89MCAP"):
+        raise IngestError(f"{path}: not an MCAP file (bad magic)")
+    return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
+
+
+@register_format("db3", lambda p: _is_file(p, ".db3"))
+def _open_db3(path: Path) -> Container:
+    if not _head(path).startswith(b"SQLite format 3\x00"):
+        raise IngestError(f"{path}: not an SQLite (.db3) file")
+    try:  # rosbags' sqlite reader can fail with raw sqlite3 errors on a damaged file
+        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+            db.execute("SELECT name FROM sqlite_master").fetchall()
+    except sqlite3.Error as err:
+        raise IngestError(f"{path}: damaged SQLite file: {_brief(err)}") from err
+    return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
+
+
+def open_container(path: Path) -> Container:
+    """Open `path` with the first registered format whose probe accepts it."""
+    if not path.exists():
+        raise IngestError(f"{path}: no such file or folder")
+    for fmt in _FORMATS.values():
+        try:
+            accepted = fmt.probe(path)
+        except OSError:
+            accepted = False
+        if accepted:
+            return fmt.open(path)
+    names = ", ".join(_FORMATS)
+    raise IngestError(
+        f"{path}: not a log this auditor reads (formats: {names}; a ROS1 .bag, a rosbag2 "
+        "folder with metadata.yaml, or a bare .mcap / .db3 file)"
+    )

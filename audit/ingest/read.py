@@ -1,0 +1,478 @@
+"""`read_log`: one log in, `LogTables` out, every stream aligned to the ego odometry clock."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from audit.errors import IngestError
+from audit.ingest import decode as dec
+from audit.ingest.align import carried_forward, expand_rows, nearest_within, unmatched
+from audit.ingest.fastobjects import FastObjectAcc, fast_layout
+from audit.ingest.formats import Channel, Container, TopicError, _brief, open_container
+from audit.ingest.geometry import (
+    approximate_junctions,
+    empty_lights,
+    governing_table,
+    junctions_frame,
+    lights_table,
+)
+from audit.ingest.images import image_size
+from audit.ingest.tables import (
+    DEFAULT_TOPICS,
+    EGO_COLUMNS,
+    LIGHT_CLAIM_COLUMNS,
+    LIGHT_CLAIM_ROLES,
+    LIGHT_STATUS_COLUMNS,
+    OBJECT_CLAIM_ROLES,
+    OBJECT_COLUMNS,
+    CameraFrames,
+    LogTables,
+    Role,
+    RoleCoverage,
+)
+
+Progress = Callable[[int, int], None]
+
+ODOMETRY = "nav_msgs/msg/Odometry"
+OBJECT_ARRAY = "derived_object_msgs/msg/ObjectArray"
+LIGHT_CLAIM = "audit_msgs/msg/TrafficLightClaim"
+ROLE_TYPES: dict[Role, str] = {
+    Role.EGO_ODOMETRY: ODOMETRY,
+    Role.EGO_INFO: "carla_msgs/msg/CarlaEgoVehicleInfo",
+    Role.OBJECTS: OBJECT_ARRAY,
+    Role.CAMERA: "sensor_msgs/msg/Image",
+    Role.CAMERA_COMPRESSED: "sensor_msgs/msg/CompressedImage",
+    Role.LIGHT_INFO: "carla_msgs/msg/CarlaTrafficLightInfoList",
+    Role.JUNCTIONS: "audit_msgs/msg/JunctionArray",
+    Role.LABEL_LIGHT: LIGHT_CLAIM,
+    Role.PERCEPTION_LIGHT: LIGHT_CLAIM,
+    Role.LABEL_OBJECTS: OBJECT_ARRAY,
+    Role.PERCEPTION_OBJECTS: OBJECT_ARRAY,
+    Role.TRUTH_LIGHT: LIGHT_CLAIM,
+    Role.TRUTH_OBJECTS: OBJECT_ARRAY,
+    Role.LIGHT_STATUS: "carla_msgs/msg/CarlaTrafficLightStatusList",
+}
+MAX_TOPICS_LISTED = 12
+
+
+@dataclass
+class _Read:
+    """What reading one role's topic gave."""
+
+    role: Role
+    topic: str
+    present: bool
+    acc: Any = None
+    failed: int = 0
+    error: str = ""
+
+    @property
+    def messages(self) -> int:
+        return len(self.acc) if self.acc is not None else 0
+
+    @property
+    def usable(self) -> bool:
+        return self.present and self.messages > 0 and not self.error
+
+
+def normalise_type(msgtype: str) -> str:
+    """``pkg/Name`` (ROS1 style) and ``pkg/msg/Name`` compare equal."""
+    parts = msgtype.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else msgtype
+
+
+def read_log(
+    path: str | Path,
+    topics: Mapping[Role, str],
+    *,
+    tolerance_ms: float = 60.0,
+    progress: Progress | None = None,
+) -> LogTables:
+    """Read one log (ROS1 .bag, rosbag2 folder, bare .mcap / .db3) into aligned tables.
+
+    Raises IngestError only when the log cannot be audited at all (unreadable container,
+    the required ego odometry missing or undecodable); any other lost topic is recorded in
+    `coverage` and `warnings`.
+    """
+    p = Path(path)
+    names = {role: topics.get(role, DEFAULT_TOPICS[role]) for role in Role}
+    container = open_container(p)
+    try:
+        return _read(container, p, names, tolerance_ms, progress)
+    except IngestError:
+        raise
+    except Exception as err:  # a bug or an unforeseen reader failure: still one clear line
+        raise IngestError(f"{p}: cannot read the log: {_brief(err)}") from err
+    finally:
+        container.close()
+
+
+def _read(
+    container: Container,
+    path: Path,
+    names: dict[Role, str],
+    tolerance_ms: float,
+    progress: Progress | None,
+) -> LogTables:
+    channels = _channels(container, path)
+    ego_topic = names[Role.EGO_ODOMETRY]
+    if ego_topic not in channels:
+        raise IngestError(_missing_ego(path, ego_topic, channels))
+    total = sum(channels[t].msgcount for t in set(names.values()) if t in channels)
+    ticker = _Ticker(progress, total)
+    reads: dict[Role, _Read] = {}
+    for role in Role:
+        reads[role] = _read_role(container, channels, role, names[role], ticker)
+    ticker.finish()
+    ego_read = reads[Role.EGO_ODOMETRY]
+    if not ego_read.usable:
+        why = ego_read.error or "no messages"
+        raise IngestError(
+            f"{path}: required role ego_odometry: topic '{ego_topic}': {why}; "
+            f"remap it with --topic ego_odometry=NAME"
+        )
+    return _assemble(path, reads, container.notes, round(tolerance_ms * 1e6))
+
+
+def _channels(container: Container, path: Path) -> dict[str, Channel]:
+    try:
+        return container.channels()
+    except Exception as err:
+        raise IngestError(f"{path}: cannot list the log's topics: {_brief(err)}") from err
+
+
+def _missing_ego(path: Path, topic: str, channels: Mapping[str, Channel]) -> str:
+    # Odometry topics first: they are the likely remap targets
+    listed = sorted(channels.values(), key=lambda c: (c.msgtype != ODOMETRY, c.topic))
+    items = [f"{c.topic} [{c.msgtype}]" for c in listed[:MAX_TOPICS_LISTED]]
+    if len(listed) > MAX_TOPICS_LISTED:
+        items.append(f"... {len(listed) - MAX_TOPICS_LISTED} more")
+    inside = f"topics in the log: {', '.join(items)}" if items else "the log has no topics"
+    return (
+        f"{path}: required role ego_odometry: topic '{topic}' not found ({inside}); "
+        f"remap it with --topic ego_odometry=NAME"
+    )
+
+
+class _Ticker:
+    """Calls progress(done, total) every few hundred messages."""
+
+    def __init__(self, progress: Progress | None, total: int) -> None:
+        self.progress = progress
+        self.total = max(total, 1)
+        self.done = 0
+
+    def tick(self) -> None:
+        self.done += 1
+        if self.progress is not None and self.done % 500 == 0:
+            self.progress(min(self.done, self.total), self.total)
+
+    def finish(self) -> None:
+        if self.progress is not None:
+            self.progress(self.total, self.total)
+
+
+def _new_acc(role: Role, channel: Channel, container: Container) -> Any:
+    kind = ROLE_TYPES[role]
+    if kind == OBJECT_ARRAY:
+        layout = fast_layout(container, channel.topic)
+        return FastObjectAcc(layout) if layout is not None else dec.ObjectAcc()
+    factories: dict[str, Callable[[], Any]] = {
+        ODOMETRY: dec.OdometryAcc,
+        LIGHT_CLAIM: dec.LightClaimAcc,
+        ROLE_TYPES[Role.EGO_INFO]: dec.EgoInfoAcc,
+        ROLE_TYPES[Role.LIGHT_INFO]: dec.LightInfoAcc,
+        ROLE_TYPES[Role.JUNCTIONS]: dec.JunctionAcc,
+        ROLE_TYPES[Role.LIGHT_STATUS]: dec.StatusAcc,
+        ROLE_TYPES[Role.CAMERA]: lambda: dec.ImageAcc(compressed=False),
+        ROLE_TYPES[Role.CAMERA_COMPRESSED]: lambda: dec.ImageAcc(compressed=True),
+    }
+    return factories[kind]()
+
+
+def _read_role(
+    container: Container, channels: Mapping[str, Channel], role: Role, topic: str, ticker: _Ticker
+) -> _Read:
+    channel = channels.get(topic)
+    if channel is None:
+        return _Read(role, topic, present=False)
+    expected = ROLE_TYPES[role]
+    bad = [t for t in channel.msgtypes if normalise_type(t) != expected]
+    if bad:
+        return _Read(role, topic, True, error=f"type {bad[0]}, expected {expected}")
+    result = _Read(role, topic, True)
+    try:
+        result.acc = _new_acc(role, channel, container)
+        _fill(container, result, ticker)
+    except TopicError as err:
+        result.error = str(err)
+    return result
+
+
+def _fill(container: Container, result: _Read, ticker: _Ticker) -> None:
+    first_failure = ""
+    acc = result.acc
+    raw_add = getattr(acc, "add_raw", None)
+    for ns, _msgtype, decode, raw in container.messages(result.topic):
+        ticker.tick()
+        try:
+            if raw_add is not None and raw_add(raw, ns, container.ros1):
+                continue
+            msg = decode(raw)
+        except Exception as err:  # a message that does not decode costs that message only
+            result.failed += 1
+            first_failure = first_failure or _brief(err)
+            continue
+        try:
+            acc.add(msg, ns)
+        except (AttributeError, TypeError, ValueError) as err:
+            result.error = f"messages do not fit role {result.role.value}: {_brief(err)}"
+            return
+    if result.failed and not len(acc):
+        result.error = f"all {result.failed} messages failed to decode ({first_failure})"
+
+
+# --- assembling the tables ----------------------------------------------------------------
+
+
+def _assemble(path: Path, reads: dict[Role, _Read], notes: list[str], tol_ns: int) -> LogTables:
+    warnings = list(dict.fromkeys(notes))
+    cov: dict[Role, RoleCoverage] = {}
+    ego = _ego_table(reads[Role.EGO_ODOMETRY].acc, warnings)
+    n = len(ego)
+    frame_ns = ego["stamp_ns"].to_numpy(dtype=np.int64)
+    cov[Role.EGO_ODOMETRY] = _coverage(reads[Role.EGO_ODOMETRY], n, 0)
+
+    has_info = _static(reads[Role.EGO_INFO], cov, n)
+    ego_id: int | None = reads[Role.EGO_INFO].acc.ego_id if has_info else None
+
+    objects = _objects(reads[Role.OBJECTS], frame_ns, tol_ns, cov, drop_id=ego_id)
+    if objects is None:
+        objects = _empty(OBJECT_COLUMNS)
+    object_claims: dict[str, pd.DataFrame] = {}
+    for role in OBJECT_CLAIM_ROLES:
+        table = _objects(reads[role], frame_ns, tol_ns, cov)
+        if table is not None:
+            object_claims[reads[role].topic] = table
+    light_claims: dict[str, pd.DataFrame] = {}
+    for role in LIGHT_CLAIM_ROLES:
+        table = _light_claims(reads[role], frame_ns, tol_ns, cov)
+        if table is not None:
+            light_claims[reads[role].topic] = table
+    truth_light = _light_claims(reads[Role.TRUTH_LIGHT], frame_ns, tol_ns, cov)
+    truth_objects = _objects(reads[Role.TRUTH_OBJECTS], frame_ns, tol_ns, cov)
+
+    lights = empty_lights()
+    if _static(reads[Role.LIGHT_INFO], cov, n):
+        lights = lights_table(reads[Role.LIGHT_INFO].acc.lights)
+    junctions, approximated = _junctions(reads[Role.JUNCTIONS], lights, cov, n, warnings)
+    status = _status(reads[Role.LIGHT_STATUS], frame_ns, cov)
+    camera = _camera(reads, frame_ns, tol_ns, cov, warnings)
+
+    for role, r in reads.items():
+        cov.setdefault(role, _coverage(r, 0, 0))
+        if r.error:
+            warnings.append(f"{path}: role {role.value}: topic '{r.topic}': {r.error}")
+        elif r.present and r.failed:
+            warnings.append(
+                f"{path}: role {role.value}: topic '{r.topic}': "
+                f"{r.failed} messages failed to decode"
+            )
+    for role in (Role.OBJECTS, Role.LIGHT_INFO, *LIGHT_CLAIM_ROLES):
+        if not reads[role].present:
+            warnings.append(
+                f"{path}: role {role.value}: topic '{reads[role].topic}' not in the log"
+            )
+    return LogTables(
+        bag=path.stem if path.is_file() else path.name,
+        path=str(path),
+        ego=ego,
+        ego_id=ego_id,
+        objects=objects,
+        object_claims=object_claims,
+        light_claims=light_claims,
+        lights=lights,
+        governing=governing_table(ego, lights),
+        junctions=junctions,
+        junctions_approximated=approximated,
+        camera=camera,
+        truth_light=truth_light,
+        truth_objects=truth_objects,
+        coverage={role: cov[role] for role in Role},
+        warnings=tuple(warnings),
+        light_status=status,
+    )
+
+
+def _coverage(r: _Read, matched: int, unmatched_n: int) -> RoleCoverage:
+    return RoleCoverage(
+        role=r.role,
+        topic=r.topic,
+        present=r.present,
+        messages=r.messages,
+        failed=r.failed,
+        matched_frames=matched,
+        unmatched=unmatched_n,
+        error=r.error,
+    )
+
+
+def _empty(columns: Mapping[str, str]) -> pd.DataFrame:
+    return pd.DataFrame({k: pd.Series(dtype=v) for k, v in columns.items()})
+
+
+def _ego_table(acc: dec.OdometryAcc, warnings: list[str]) -> pd.DataFrame:
+    cols = acc.columns()
+    stamps = cols["stamp_ns"]
+    if len(stamps) > 1 and np.any(np.diff(stamps) < 0):
+        # frames must follow time for alignment; bag order is kept where stamps agree
+        order = np.argsort(stamps, kind="stable")
+        cols = {k: v[order] for k, v in cols.items()}
+        warnings.append("ego odometry stamps are out of order; frames sorted by header stamp")
+    df = pd.DataFrame({"frame": np.arange(len(stamps), dtype=np.int64), **cols})
+    return df.astype(EGO_COLUMNS)[list(EGO_COLUMNS)]
+
+
+def _static(r: _Read, cov: dict[Role, RoleCoverage], n_frames: int) -> bool:
+    """Latched topics hold for the whole log once seen."""
+    cov[r.role] = _coverage(r, n_frames if r.usable else 0, 0)
+    return r.usable
+
+
+def _objects(
+    r: _Read,
+    frame_ns: np.ndarray,
+    tol_ns: int,
+    cov: dict[Role, RoleCoverage],
+    drop_id: int | None = None,
+) -> pd.DataFrame | None:
+    if not r.usable:
+        cov[r.role] = _coverage(r, 0, 0)
+        return None
+    arrays: dec.ObjectArrays = r.acc.arrays()
+    choice = nearest_within(frame_ns, arrays.stamps_ns, tol_ns)
+    cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(arrays.stamps_ns)))
+    frames, rows = expand_rows(choice, arrays.starts, arrays.counts)
+    msg_of_row = np.repeat(np.arange(len(arrays.counts)), arrays.counts)
+    data: dict[str, np.ndarray] = {
+        "frame": frames,
+        "stamp_ns": arrays.stamps_ns[msg_of_row[rows]] if len(rows) else frames * 0,
+    }
+    for key, values in arrays.rows.items():
+        data[key] = values[rows]
+    df = pd.DataFrame(data)
+    if drop_id is not None:
+        df = df[df["track_id"] != drop_id].reset_index(drop=True)
+    return df.astype(OBJECT_COLUMNS)[list(OBJECT_COLUMNS)]
+
+
+def _light_claims(
+    r: _Read, frame_ns: np.ndarray, tol_ns: int, cov: dict[Role, RoleCoverage]
+) -> pd.DataFrame | None:
+    if not r.usable:
+        cov[r.role] = _coverage(r, 0, 0)
+        return None
+    cols = r.acc.columns()
+    choice = nearest_within(frame_ns, cols["stamp_ns"], tol_ns)
+    cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(cols["stamp_ns"])))
+    frames = np.flatnonzero(choice >= 0)
+    picked = choice[frames]
+    data = {"frame": frames.astype(np.int64), **{k: v[picked] for k, v in cols.items()}}
+    return pd.DataFrame(data).astype(LIGHT_CLAIM_COLUMNS)[list(LIGHT_CLAIM_COLUMNS)]
+
+
+def _junctions(
+    r: _Read,
+    lights: pd.DataFrame,
+    cov: dict[Role, RoleCoverage],
+    n_frames: int,
+    warnings: list[str],
+) -> tuple[pd.DataFrame, bool]:
+    if _static(r, cov, n_frames):
+        return junctions_frame(r.acc.junctions), False
+    if len(lights):
+        warnings.append(
+            f"no junction topic '{r.topic}': junctions approximated around "
+            f"{len(lights)} traffic-light trigger volumes"
+        )
+        return approximate_junctions(lights), True
+    return junctions_frame([]), False
+
+
+def _status(r: _Read, frame_ns: np.ndarray, cov: dict[Role, RoleCoverage]) -> pd.DataFrame | None:
+    """Sparse light states carried forward: one row per frame and light."""
+    if not r.usable:
+        cov[r.role] = _coverage(r, 0, 0)
+        return None
+    acc: dec.StatusAcc = r.acc
+    msg_ns = np.asarray(acc.stamps, dtype=np.int64)
+    choice = carried_forward(frame_ns, msg_ns)
+    cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(msg_ns)))
+    # a status message carries only the lights that changed: fold them into full states
+    full: list[dict[int, str]] = []
+    state: dict[int, str] = {}
+    for i in np.argsort(msg_ns, kind="stable"):
+        state = {**state, **acc.states[i]}
+        full.append(state)
+    order_pos = np.empty(len(msg_ns), dtype=np.int64)
+    order_pos[np.argsort(msg_ns, kind="stable")] = np.arange(len(msg_ns))
+    frames: list[int] = []
+    ids: list[int] = []
+    states: list[str] = []
+    for f in np.flatnonzero(choice >= 0):
+        for light_id, st in full[order_pos[choice[f]]].items():
+            frames.append(int(f))
+            ids.append(light_id)
+            states.append(st)
+    df = pd.DataFrame({"frame": frames, "light_id": ids, "state": states})
+    return df.astype(LIGHT_STATUS_COLUMNS)
+
+
+def _camera(
+    reads: dict[Role, _Read],
+    frame_ns: np.ndarray,
+    tol_ns: int,
+    cov: dict[Role, RoleCoverage],
+    warnings: list[str],
+) -> CameraFrames | None:
+    """Compressed images where usable, else raw ones; either is enough."""
+    chosen: CameraFrames | None = None
+    for role in (Role.CAMERA_COMPRESSED, Role.CAMERA):
+        r = reads[role]
+        if not r.usable or chosen is not None:
+            cov[role] = _coverage(r, 0, 0)
+            continue
+        acc: dec.ImageAcc = r.acc
+        stamps = np.asarray(acc.stamps, dtype=np.int64)
+        choice = nearest_within(frame_ns, stamps, tol_ns)
+        cov[role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(stamps)))
+        if acc.skipped:
+            warnings.append(
+                f"camera topic '{r.topic}': "
+                f"{acc.skipped} images of another encoding or size skipped"
+            )
+        width, height = acc.width, acc.height
+        if acc.compressed:
+            width, height = image_size(acc.payloads[0])
+            if not width:
+                r.error = f"first {acc.encoding} image cannot be decoded"
+                cov[role] = dataclasses.replace(cov[role], error=r.error)
+                continue
+        frames = np.flatnonzero(choice >= 0)
+        picked = choice[frames]
+        chosen = CameraFrames(
+            frames=frames.astype(np.int64),
+            stamps_ns=stamps[picked],
+            encoding=acc.encoding,
+            width=width,
+            height=height,
+            payloads=tuple(acc.payloads[i] for i in picked),
+        )
+    return chosen
