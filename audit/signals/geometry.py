@@ -16,7 +16,8 @@ def wrap_rad(angle_rad: np.ndarray) -> np.ndarray:
 def crossing_angle_rad(a_rad: np.ndarray, b_rad: np.ndarray) -> np.ndarray:
     """Angle between two headings folded into [0, pi/2]: 0 same or opposite, pi/2 across."""
     diff = np.abs(wrap_rad(np.asarray(a_rad) - np.asarray(b_rad)))
-    return np.minimum(diff, np.pi - diff)
+    folded: np.ndarray = np.minimum(diff, np.pi - diff)
+    return folded
 
 
 def to_local(
@@ -61,7 +62,8 @@ def distance_to_polygon_m(x_m: np.ndarray, y_m: np.ndarray, polygon: np.ndarray)
     t = np.clip(((px - ax) * ex + (py - ay) * ey) / length2, 0.0, 1.0)
     dist = np.hypot(px - (ax + t * ex), py - (ay + t * ey)).min(axis=1)
     dist[points_in_polygon(x_m, y_m, poly)] = 0.0
-    return dist
+    out: np.ndarray = dist
+    return out
 
 
 def junction_of_points(
@@ -87,9 +89,7 @@ def junction_of_points(
     return out
 
 
-def box_polygon_distance_m(
-    box: tuple[float, float, float, float], polygon: np.ndarray
-) -> float:
+def box_polygon_distance_m(box: tuple[float, float, float, float], polygon: np.ndarray) -> float:
     """Distance between an axis-aligned box (min_x, min_y, max_x, max_y) and a polygon's area.
 
     Exact unless a box edge crosses a polygon edge with no vertex of either inside the other
@@ -110,4 +110,5 @@ def box_polygon_distance_m(
 
 def _in_box(x_m: np.ndarray, y_m: np.ndarray, poly: np.ndarray, margin_m: float) -> np.ndarray:
     lo, hi = poly.min(axis=0) - margin_m, poly.max(axis=0) + margin_m
-    return (x_m >= lo[0]) & (x_m <= hi[0]) & (y_m >= lo[1]) & (y_m <= hi[1])
+    inside: np.ndarray = (x_m >= lo[0]) & (x_m <= hi[0]) & (y_m >= lo[1]) & (y_m <= hi[1])
+    return inside

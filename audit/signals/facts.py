@@ -1,0 +1,467 @@
+"""Per-frame signal facts for the knowledge base: exactly the predicates of `datalog.vocab.SIGNALS`.
+
+Every argument is an int or a str: distances are rounded to integer centimetres, speeds to
+integer centimetres per second. Offline the whole log is known, so "keeps standing" and
+"crosses the stop line" look into the future (`lookahead_s`, `proceed_horizon_s`).
+
+Choices the predicate docs leave open, fixed here:
+
+- `governed` needs a finite stop-line distance; a light without one emits nothing.
+- `ego_waiting` accepts the ego up to `STOP_LINE_OVERSHOOT_M` past the line (it stops on it).
+- `lead_stopped` / `lead_proceeds`: the lead is the nearest vehicle ahead in the ego heading
+  frame with |lateral| < `lane_half_width_m` and a heading within `lead_max_heading_deg`;
+  its front is its centre plus half its length; both need a governing light.
+- `blocker_ahead`: a non-vehicle (UNKNOWN*, PEDESTRIAN, BARRIER) in the ego's path, or a
+  standing vehicle in the path that is not heading the ego's way (a car stuck across it); up
+  to `blocker_past_line_m` past the stop line (the crosswalk), or `lead_max_dist_m` ahead
+  where no light governs. Dist is to the object's near end.
+- The junction ahead is the one the ego is inside, else (while governed) the one 3 m past the
+  stop line. `cross_moving` counts vehicles within `junction_near_m` of its polygon.
+- `claimed_object_ahead` counts only claimed objects that could be an obstacle: standing
+  ones, or non-vehicles; a claimed car driving ahead explains no collective lane change.
+- `merge_ahead` is never emitted: lane ends are not in the log contract, and estimating them
+  from traffic is not done yet.
+- `ego_in_cluster` covers every cluster behaviour but LANE_FOLLOW.
+- Cluster facts without a frame (`cluster_junction_dist`) are emitted for every cluster
+  whatever `frames` says.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from audit.config import AuditConfig, SignalConfig
+from audit.errors import IngestError
+from audit.ingest.tables import GOVERNING_COLUMNS, LIGHT_CLAIM_COLUMNS, LogTables
+from audit.signals.geometry import (
+    NO_JUNCTION,
+    crossing_angle_rad,
+    distance_to_polygon_m,
+    junction_of_points,
+    to_local,
+    wrap_rad,
+)
+from audit.signals.tracks import (
+    BLOCKER_CLASSES,
+    VEHICLE_CLASSES,
+    annotate_tracks,
+    check_columns,
+    ego_track,
+    frame_period_s,
+    frames_for,
+    row_at_or_before,
+)
+from datalog.vocab import SIGNALS, Behaviour
+
+Row = tuple[int | str, ...]
+STOP_LINE_OVERSHOOT_M = 2.0
+JUNCTION_PROBE_PAST_LINE_M = 3.0
+LANE_CHANGES = (Behaviour.CHANGE_LANE_LEFT.value, Behaviour.CHANGE_LANE_RIGHT.value)
+THROUGH_JUNCTION = (
+    Behaviour.STRAIGHT.value,
+    Behaviour.TURN_LEFT.value,
+    Behaviour.TURN_RIGHT.value,
+)
+
+
+@dataclass(frozen=True)
+class _Ego:
+    """Per-frame ego state (index = frame) and the light that governs it."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    yaw_rad: np.ndarray
+    speed_mps: np.ndarray
+    stand: np.ndarray
+    stands_ahead: np.ndarray
+    s_m: np.ndarray
+    junction_id: np.ndarray
+    light_id: np.ndarray
+    stop_dist_m: np.ndarray  # NaN where no stop line
+    junction_ahead: np.ndarray  # -1 none
+
+    @property
+    def governed(self) -> np.ndarray:
+        out: np.ndarray = (self.light_id != 0) & np.isfinite(self.stop_dist_m)
+        return out
+
+
+def build_facts(
+    tables: LogTables,
+    events: pd.DataFrame,
+    clusters: pd.DataFrame,
+    cfg: AuditConfig,
+    frames: np.ndarray | None = None,
+) -> dict[str, list[Row]]:
+    """Rows for every predicate of SIGNALS (an empty list where none holds).
+
+    `frames` restricts the frame-level facts to those frames (uncertainty-invoked reasoning).
+    `events` is accepted for the seam's sake; everything needed is in `clusters`.
+    """
+    del events  # the clusters carry what the facts need from the events
+    sc = cfg.signals
+    period_s = frame_period_s(tables)
+    selected = _selected(tables.n_frames, frames)
+    ego = _ego_state(tables, sc, period_s)
+    facts: dict[str, list[Row]] = {name: [] for name in SIGNALS}
+    facts["claim_light"] = _claim_light(tables, selected)
+    facts["object_source"] = [(str(s),) for s in tables.object_claims]
+    facts["governed"] = _governed(ego, selected)
+    facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
+    facts["ego_proceeds"] = _ego_proceeds(ego, sc, period_s, selected)
+    inside = selected & (ego.junction_id != NO_JUNCTION)
+    facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
+    near, annotated = _objects_near_ego(tables, ego, sc, selected)
+    facts["lead_stopped"], facts["lead_proceeds"] = _lead_facts(near, annotated, ego, sc, period_s)
+    facts["blocker_ahead"] = _blockers(near, ego, sc)
+    facts["cross_moving"] = _cross_moving(near, ego, tables, sc)
+    facts["cross_flow"] = _cross_flow(clusters, ego, sc, selected)
+    facts["lane_change_cluster"] = _lane_change_clusters(clusters, selected)
+    facts["cluster_junction_dist"] = [
+        (int(c), _cm(d))
+        for c, d in zip(clusters["cluster_id"], clusters["junction_dist_m"])
+        if np.isfinite(d)
+    ]
+    facts["claimed_object_ahead"] = _claimed_objects_ahead(tables, clusters, sc, selected)
+    facts["ego_in_cluster"] = _ego_in_cluster(clusters, selected)
+    return facts
+
+
+# --- ego -----------------------------------------------------------------------------------
+
+
+def _selected(n_frames: int, frames: np.ndarray | None) -> np.ndarray:
+    if frames is None:
+        return np.ones(n_frames, dtype=bool)
+    out = np.zeros(n_frames, dtype=bool)
+    idx = np.asarray(frames, dtype=np.int64)
+    out[idx[(idx >= 0) & (idx < n_frames)]] = True
+    return out
+
+
+def _ego_state(tables: LogTables, sc: SignalConfig, period_s: float) -> _Ego:
+    track = annotate_tracks(ego_track(tables), tables, sc)
+    if not np.array_equal(track["frame"].to_numpy(), np.arange(tables.n_frames)):
+        raise IngestError(f"{tables.path}: ego odometry frames are not 0..{tables.n_frames - 1}")
+    light_id, stop_dist = _governing(tables)
+    x, y, yaw = (track[c].to_numpy(np.float64) for c in ("x_m", "y_m", "yaw_rad"))
+    jid = track["junction_id"].to_numpy(np.int64)
+    return _Ego(
+        x_m=x,
+        y_m=y,
+        yaw_rad=yaw,
+        speed_mps=track["speed_mps"].to_numpy(np.float64),
+        stand=track["stand"].to_numpy(bool),
+        stands_ahead=track["stands_ahead"].to_numpy(bool),
+        s_m=track["s_m"].to_numpy(np.float64),
+        junction_id=jid,
+        light_id=light_id,
+        stop_dist_m=stop_dist,
+        junction_ahead=_junction_ahead(tables, x, y, yaw, jid, light_id, stop_dist, sc),
+    )
+
+
+def _governing(tables: LogTables) -> tuple[np.ndarray, np.ndarray]:
+    n = tables.n_frames
+    light_id = np.zeros(n, dtype=np.int64)
+    stop_dist = np.full(n, np.nan)
+    gov = tables.governing
+    if len(gov):
+        check_columns(gov, GOVERNING_COLUMNS, f"{tables.path}: governing light")
+        frame = gov["frame"].to_numpy(np.int64)
+        ok = (frame >= 0) & (frame < n)
+        light_id[frame[ok]] = gov["light_id"].to_numpy(np.int64)[ok]
+        stop_dist[frame[ok]] = gov["stop_dist_m"].to_numpy(np.float64)[ok]
+    return light_id, stop_dist
+
+
+def _junction_ahead(
+    tables: LogTables,
+    x: np.ndarray,
+    y: np.ndarray,
+    yaw: np.ndarray,
+    jid: np.ndarray,
+    light_id: np.ndarray,
+    stop_dist: np.ndarray,
+    sc: SignalConfig,
+) -> np.ndarray:
+    governed = (light_id != 0) & np.isfinite(stop_dist)
+    reach = np.where(governed, stop_dist, 0.0) + JUNCTION_PROBE_PAST_LINE_M
+    probe = junction_of_points(
+        x + reach * np.cos(yaw), y + reach * np.sin(yaw), tables.junctions, sc.junction_near_m
+    )
+    return np.where(jid != NO_JUNCTION, jid, np.where(governed, probe, NO_JUNCTION))
+
+
+def _governed(ego: _Ego, selected: np.ndarray) -> list[Row]:
+    pick = selected & ego.governed
+    return _rows(np.flatnonzero(pick), ego.light_id[pick], _cm_array(ego.stop_dist_m[pick]))
+
+
+def _ego_waiting(ego: _Ego, sc: SignalConfig, selected: np.ndarray) -> list[Row]:
+    dist = ego.stop_dist_m
+    with np.errstate(invalid="ignore"):
+        near_line = (dist >= -STOP_LINE_OVERSHOOT_M) & (dist <= sc.wait_dist_m)
+    pick = selected & ego.governed & ego.stands_ahead & near_line
+    return _rows(np.flatnonzero(pick), _cm_array(dist[pick]))
+
+
+def _ego_proceeds(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.ndarray) -> list[Row]:
+    dist = np.where(ego.governed, ego.stop_dist_m, np.inf)
+    frames = np.arange(len(dist))
+    moving = (ego.speed_mps >= sc.go_speed_mps) & (dist >= 0.0) & (dist <= sc.wait_dist_m)
+    # first frame whose travelled arc reaches the stop line (s_m never decreases)
+    cross = np.searchsorted(ego.s_m, ego.s_m + np.where(np.isfinite(dist), dist, 0.0))
+    in_time = cross - frames <= frames_for(sc.proceed_horizon_s, period_s)
+    cross = np.minimum(cross, len(dist) - 1)
+    stands = np.r_[0, np.cumsum(ego.stand)]
+    no_stop = stands[cross + 1] - stands[frames] == 0
+    pick = selected & moving & in_time & no_stop
+    return _rows(np.flatnonzero(pick), _cm_array(dist[pick]), _cm_array(ego.speed_mps[pick]))
+
+
+# --- road users around the ego ---------------------------------------------------------------
+
+
+def _objects_near_ego(
+    tables: LogTables, ego: _Ego, sc: SignalConfig, selected: np.ndarray
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Annotated road users (all classes) in selected frames within object_range_m of the ego,
+    and the full annotated table (for look-aheads along an object's track).
+
+    Adds along_m / lateral_m (ego heading frame), heading_diff_rad, and `row`, the row in the
+    full annotated table.
+    """
+    objects = tables.objects
+    if tables.ego_id is not None:
+        objects = objects[objects["track_id"] != tables.ego_id]
+    objects = objects.sort_values(["track_id", "frame"], kind="stable", ignore_index=True)
+    annotated = annotate_tracks(objects, tables, sc)
+    frame = annotated["frame"].to_numpy(np.int64)
+    ok = (frame >= 0) & (frame < len(selected))
+    ok[ok] = selected[frame[ok]]
+    near = annotated[ok].copy()
+    near["row"] = np.flatnonzero(ok)
+    f = near["frame"].to_numpy(np.int64)
+    along, lateral = to_local(
+        near["x_m"].to_numpy(np.float64) - ego.x_m[f],
+        near["y_m"].to_numpy(np.float64) - ego.y_m[f],
+        ego.yaw_rad[f],
+    )
+    near["along_m"], near["lateral_m"] = along, lateral
+    near["heading_diff_rad"] = np.abs(
+        wrap_rad(near["yaw_rad"].to_numpy(np.float64) - ego.yaw_rad[f])
+    )
+    return near[np.hypot(along, lateral) <= sc.object_range_m], annotated
+
+
+def _lead_facts(
+    near: pd.DataFrame, full: pd.DataFrame, ego: _Ego, sc: SignalConfig, period_s: float
+) -> tuple[list[Row], list[Row]]:
+    ahead = near[
+        near["classification"].isin(VEHICLE_CLASSES)
+        & (near["along_m"] > 0.0)
+        & (near["along_m"] <= sc.lead_max_dist_m)
+        & (near["lateral_m"].abs() < sc.lane_half_width_m)
+        & (near["heading_diff_rad"] < np.deg2rad(sc.lead_max_heading_deg))
+    ]
+    lead = ahead.sort_values(["frame", "along_m"]).drop_duplicates("frame")
+    f = lead["frame"].to_numpy(np.int64)
+    lead = lead[ego.governed[f]]
+    f = lead["frame"].to_numpy(np.int64)
+    front = ego.stop_dist_m[f] - (lead["along_m"] + lead["length_m"] / 2.0).to_numpy()
+    vid = lead["track_id"].to_numpy(np.int64)
+    stopped = lead["stands_ahead"].to_numpy(bool)
+    stopped_rows = _rows(f[stopped], vid[stopped], _cm_array(front[stopped]))
+
+    row = lead["row"].to_numpy(np.int64)
+    key = full["key"].to_numpy(np.int64)
+    s_m = full["s_m"].to_numpy(np.float64)
+    stands = np.r_[0, np.cumsum(full["stand"].to_numpy(bool))]
+    end = row_at_or_before(key, key[row] + frames_for(sc.lookahead_s, period_s))
+    speed = lead["speed_mps"].to_numpy(np.float64)
+    proceeds = (
+        (speed >= sc.go_speed_mps)
+        & (front + lead["length_m"].to_numpy() > 0.0)  # its rear has not crossed yet
+        & (s_m[end] - s_m[row] >= front)
+        & (stands[end + 1] - stands[row] == 0)
+    )
+    proceed_rows = _rows(f[proceeds], vid[proceeds], _cm_array(speed[proceeds]))
+    return stopped_rows, proceed_rows
+
+
+def _blockers(near: pd.DataFrame, ego: _Ego, sc: SignalConfig) -> list[Row]:
+    f = near["frame"].to_numpy(np.int64)
+    governed = ego.governed[f]
+    limit = np.where(governed, ego.stop_dist_m[f] + sc.blocker_past_line_m, sc.lead_max_dist_m)
+    in_path = (
+        (near["along_m"].to_numpy() > 0.0)
+        & (near["along_m"].to_numpy() <= limit)
+        & (near["lateral_m"].abs().to_numpy() < sc.lane_half_width_m + near["width_m"] / 2.0)
+    )
+    non_vehicle = near["classification"].isin(BLOCKER_CLASSES).to_numpy()
+    stuck_across = (
+        near["classification"].isin(VEHICLE_CLASSES).to_numpy()
+        & near["stand"].to_numpy(bool)
+        & (near["heading_diff_rad"].to_numpy() >= np.deg2rad(sc.lead_max_heading_deg))
+    )
+    pick = in_path & (non_vehicle | stuck_across)
+    hit = near[pick]
+    dist = np.maximum(hit["along_m"] - hit["length_m"] / 2.0, 0.0).to_numpy()
+    return _rows(
+        hit["frame"].to_numpy(np.int64), hit["track_id"].to_numpy(np.int64), _cm_array(dist)
+    )
+
+
+def _cross_moving(near: pd.DataFrame, ego: _Ego, tables: LogTables, sc: SignalConfig) -> list[Row]:
+    f = near["frame"].to_numpy(np.int64)
+    ahead = ego.junction_ahead[f]
+    candidate = (
+        (ahead != NO_JUNCTION)
+        & near["classification"].isin(VEHICLE_CLASSES).to_numpy()
+        & (near["speed_mps"].to_numpy() >= sc.go_speed_mps)
+        & (
+            crossing_angle_rad(near["yaw_rad"].to_numpy(), ego.yaw_rad[f])
+            > np.deg2rad(sc.cross_min_angle_deg)
+        )
+    )
+    inside = np.zeros(len(near), dtype=bool)
+    x, y = near["x_m"].to_numpy(np.float64), near["y_m"].to_numpy(np.float64)
+    for jid, polygon in zip(tables.junctions["junction_id"], tables.junctions["polygon"]):
+        idx = np.flatnonzero(candidate & (ahead == int(jid)))
+        if len(idx):
+            inside[idx] = distance_to_polygon_m(x[idx], y[idx], polygon) <= sc.junction_near_m
+    hit = near[inside]
+    return _rows(
+        hit["frame"].to_numpy(np.int64),
+        hit["track_id"].to_numpy(np.int64),
+        _cm_array(hit["speed_mps"].to_numpy()),
+    )
+
+
+# --- clusters --------------------------------------------------------------------------------
+
+
+def _cluster_frames(cluster: pd.Series, selected: np.ndarray) -> np.ndarray:
+    lo = max(int(cluster["first_frame"]), 0)
+    hi = min(int(cluster["last_frame"]), len(selected) - 1)
+    frames = np.arange(lo, hi + 1, dtype=np.int64)
+    return frames[selected[frames]] if len(frames) else frames
+
+
+def _cross_flow(
+    clusters: pd.DataFrame, ego: _Ego, sc: SignalConfig, selected: np.ndarray
+) -> list[Row]:
+    out: list[Row] = []
+    through = clusters[clusters["behaviour"].isin(THROUGH_JUNCTION) & ~clusters["ego_member"]]
+    for _, cluster in through.iterrows():
+        f = _cluster_frames(cluster, selected)
+        across = crossing_angle_rad(np.full(len(f), cluster["heading_rad"]), ego.yaw_rad[f])
+        f = f[
+            (ego.junction_ahead[f] == cluster["junction_id"])
+            & (across > np.deg2rad(sc.cross_min_angle_deg))
+        ]
+        out += [(int(x), int(cluster["cluster_id"]), int(cluster["members"])) for x in f]
+    return out
+
+
+def _lane_change_clusters(clusters: pd.DataFrame, selected: np.ndarray) -> list[Row]:
+    out: list[Row] = []
+    for _, cluster in clusters[clusters["behaviour"].isin(LANE_CHANGES)].iterrows():
+        c, b, m = int(cluster["cluster_id"]), str(cluster["behaviour"]), int(cluster["members"])
+        out += [(int(f), c, b, m) for f in _cluster_frames(cluster, selected)]
+    return out
+
+
+def _ego_in_cluster(clusters: pd.DataFrame, selected: np.ndarray) -> list[Row]:
+    out: list[Row] = []
+    # lane-follow clusters chain along every road the ego drives and mean nothing to a rule
+    mine = clusters["ego_member"] & (clusters["behaviour"] != Behaviour.LANE_FOLLOW.value)
+    for _, cluster in clusters[mine].iterrows():
+        c = int(cluster["cluster_id"])
+        out += [(int(f), c) for f in _cluster_frames(cluster, selected)]
+    return out
+
+
+def _claimed_objects_ahead(
+    tables: LogTables, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray
+) -> list[Row]:
+    out: list[Row] = []
+    lane_changes = clusters[clusters["behaviour"].isin(LANE_CHANGES)]
+    for source, claims in tables.object_claims.items():
+        if claims.empty or lane_changes.empty:
+            continue
+        obstacle = claims[
+            (claims["speed_mps"] < sc.stop_speed_mps)
+            | claims["classification"].isin(BLOCKER_CLASSES)
+        ]
+        for _, cluster in lane_changes.iterrows():
+            out += _objects_in_region(obstacle, cluster, sc, selected, str(source))
+    return out
+
+
+def _objects_in_region(
+    claims: pd.DataFrame, cluster: pd.Series, sc: SignalConfig, selected: np.ndarray, source: str
+) -> list[Row]:
+    """Claimed objects in the region ahead of a cluster, in the cluster's travel frame."""
+    f = claims["frame"].to_numpy(np.int64)
+    in_range = (f >= cluster["first_frame"]) & (f <= cluster["last_frame"])
+    in_range[in_range] = selected[f[in_range]]
+    rows = claims[in_range]
+    heading = float(cluster["heading_rad"])
+    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
+    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
+    box_along, box_lat = to_local(corners_x, corners_y, np.full(4, heading))
+    along, lat = to_local(
+        rows["x_m"].to_numpy(np.float64),
+        rows["y_m"].to_numpy(np.float64),
+        np.full(len(rows), heading),
+    )
+    inside = (
+        (along >= box_along.min())
+        & (along <= box_along.max() + sc.region_ahead_m)
+        & (lat >= box_lat.min() - sc.region_margin_m)
+        & (lat <= box_lat.max() + sc.region_margin_m)
+    )
+    hit = rows[inside]
+    c = int(cluster["cluster_id"])
+    return [
+        (int(fr), source, c, int(o))
+        for fr, o in zip(hit["frame"].to_numpy(np.int64), hit["track_id"].to_numpy(np.int64))
+    ]
+
+
+# --- claims ----------------------------------------------------------------------------------
+
+
+def _claim_light(tables: LogTables, selected: np.ndarray) -> list[Row]:
+    out: list[Row] = []
+    for source, claims in tables.light_claims.items():
+        if claims.empty:
+            continue
+        check_columns(claims, LIGHT_CLAIM_COLUMNS, f"{tables.path}: light claims {source}")
+        f = claims["frame"].to_numpy(np.int64)
+        ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < len(selected))
+        ok[ok] = selected[f[ok]]
+        states = claims["state"].astype(str).to_numpy()[ok]
+        out += [(int(fr), str(source), str(s)) for fr, s in zip(f[ok], states)]
+    return out
+
+
+# --- helpers ---------------------------------------------------------------------------------
+
+
+def _cm(value_m: float) -> int:
+    return round(float(value_m) * 100.0)
+
+
+def _cm_array(values_m: np.ndarray | pd.Series) -> np.ndarray:
+    return np.rint(np.asarray(values_m, dtype=np.float64) * 100.0).astype(np.int64)
+
+
+def _rows(*columns: np.ndarray) -> list[Row]:
+    """Tuples of plain Python ints from equal-length integer arrays."""
+    return list(zip(*(np.asarray(c, dtype=np.int64).tolist() for c in columns)))
