@@ -71,11 +71,16 @@ class SignalConfig:
 
 @dataclass(frozen=True)
 class ClusterConfig:
-    """DBSCAN of event start locations per behaviour in a sliding window (the paper's values)."""
+    """DBSCAN of event start locations per behaviour in a sliding window.
+
+    Window and min_samples are the paper's. The paper's eps was 2.7 m in CARLA towns; SUMO
+    drivers start their lane changes around an obstacle spread over ~20 m of road, where 2.7 m
+    found one of the two sample obstacles and 5 m found both (docs/config.md).
+    """
 
     window_s: float = 20.0
     step_s: float = 2.0
-    eps_m: float = 2.7
+    eps_m: float = 5.0
     min_samples: int = 2
 
 

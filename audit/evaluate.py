@@ -225,8 +225,12 @@ def score_findings(
     manifest: pd.DataFrame,
     *,
     tolerance_frames: int = 0,
+    packs: Sequence[str] = (),
 ) -> pd.DataFrame:
-    """Incident-level scores per rule pack and source (EVAL_COLUMNS), "(all)" rows per pack."""
+    """Incident-level scores per rule pack and source (EVAL_COLUMNS), "(all)" rows per pack.
+
+    `packs` always get their "(all)" row, zeros included (a clean log shows up as such).
+    """
     ft = findings_table(findings)
     man = check_manifest(manifest)
     pairs = match_findings(ft, man, tolerance_frames=tolerance_frames)
@@ -236,7 +240,7 @@ def score_findings(
         | set(zip(man_pack, man["source"].astype(str)))
     )
     rows: list[dict[str, object]] = []
-    for pack in sorted({p for p, _ in keys}):
+    for pack in sorted({p for p, _ in keys} | set(packs)):
         for p, source in keys:
             if p != pack:
                 continue
@@ -251,6 +255,30 @@ def score_findings(
 
 
 score_incidents = score_findings  # the name the `audit eval` command uses
+
+TOTAL_BAG = "(total)"
+
+
+def total_rows(table: pd.DataFrame) -> pd.DataFrame:
+    """Per pack, the sums over bags of the "(all)"-source rows, with ratios recomputed."""
+    per_pack = table[table["source"] == ALL_SOURCES]
+    counts = ["errors", "errors_evidence", "findings", "tp", "fp", "fn", "excused", "detected"]
+    rows: list[dict[str, object]] = []
+    for pack, group in per_pack.groupby("pack", sort=True):
+        sums = {c: int(group[c].sum()) for c in counts}
+        true_findings = sums["findings"] - sums["fp"] - sums["excused"]
+        rows.append(
+            {
+                "bag": TOTAL_BAG,
+                "pack": pack,
+                "source": ALL_SOURCES,
+                **sums,
+                "precision": _ratio(true_findings, true_findings + sums["fp"]),
+                "recall": _ratio(sums["tp"], sums["errors_evidence"]),
+                "recall_all": _ratio(sums["detected"], sums["errors"]),
+            }
+        )
+    return _eval_dtypes(pd.DataFrame(rows, columns=["bag", *EVAL_COLUMNS]))
 
 
 def _eval_dtypes(table: pd.DataFrame) -> pd.DataFrame:

@@ -304,7 +304,7 @@ def _manifest_for(log: Path, given: Sequence[Path], index: int) -> Path:
 def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
-    from audit.evaluate import read_manifest, score_incidents, write_eval
+    from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
     from audit.pipeline import audit_bag, write_options
     from reports import write_reports
 
@@ -316,10 +316,13 @@ def eval_cmd(args: argparse.Namespace) -> int:
         progress.start(log)
         result = audit_bag(log, cfg, progress)
         write_reports(args.out, result.report, options=write_options(cfg))
-        table = score_incidents(result.findings, manifest, tolerance_frames=args.tolerance_frames)
+        table = score_incidents(
+            result.findings, manifest, tolerance_frames=args.tolerance_frames, packs=cfg.rules
+        )
         table.insert(0, "bag", result.report.bag)
         tables.append(table)
     full = pd.concat(tables, ignore_index=True)
+    full = pd.concat([full, total_rows(full)], ignore_index=True)
     write_eval(args.out, full)
     print(full.to_string(index=False))
     return 0

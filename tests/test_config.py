@@ -12,7 +12,7 @@ from audit.ingest.tables import DEFAULT_TOPICS, Role
 def test_defaults_are_the_contract_topics() -> None:
     cfg = AuditConfig()
     assert cfg.topic(Role.EGO_ODOMETRY) == DEFAULT_TOPICS[Role.EGO_ODOMETRY]
-    assert cfg.clusters.eps_m == 2.7 and cfg.clusters.window_s == 20.0
+    assert cfg.clusters.eps_m == 5.0 and cfg.clusters.window_s == 20.0
     assert cfg.clusters.min_samples == 2
 
 

@@ -217,3 +217,34 @@ def test_waiting_needs_the_stand_to_last(lookahead_s: float) -> None:
     cfg = AuditConfig(signals=type(cfg.signals)(lookahead_s=lookahead_s))
     waiting = _frames(_facts(scene, cfg)["ego_waiting"])
     assert bool(waiting) == (lookahead_s < 2.0)
+
+
+def test_lead_stopped_names_the_front_of_the_queue() -> None:
+    """Ego third in a queue: the witness is the car at the stop line, not the one ahead."""
+    first = track(1, profile_x(N, 60.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 2.25), np.zeros(N))
+    second = track(2, profile_x(N, 50.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 9.0), np.zeros(N))
+    scene = Scene(
+        profile_x(N, 20.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 15.0),
+        np.zeros(N),
+        objects=[first, second],
+        light_claims={"/labels/traffic_light": light_claims(N, "green")},
+    )
+    stopped = {int(r[0]): r for r in _facts(scene)["lead_stopped"]}
+    late = [stopped[f] for f in range(150, N) if f in stopped]
+    assert late and {r[1] for r in late} == {1}
+    assert all(abs(int(r[2])) <= 5 for r in late)
+
+
+def test_a_gap_ends_the_queue() -> None:
+    """A car standing 30 m ahead of the ego's lead is no part of its queue."""
+    far = track(1, profile_x(N, 60.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 2.25), np.zeros(N))
+    near = track(2, profile_x(N, 40.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 40.0), np.zeros(N))
+    scene = Scene(
+        profile_x(N, 20.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 47.0),
+        np.zeros(N),
+        objects=[far, near],
+        light_claims={"/labels/traffic_light": light_claims(N, "green")},
+    )
+    stopped = {int(r[0]): r for r in _facts(scene)["lead_stopped"]}
+    late = [stopped[f] for f in range(200, N) if f in stopped]
+    assert late and {r[1] for r in late} == {2}

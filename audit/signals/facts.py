@@ -8,9 +8,12 @@ Choices the predicate docs leave open, fixed here:
 
 - `governed` needs a finite stop-line distance; a light without one emits nothing.
 - `ego_waiting` accepts the ego up to `STOP_LINE_OVERSHOOT_M` past the line (it stops on it).
-- `lead_stopped` / `lead_proceeds`: the lead is the nearest vehicle ahead in the ego heading
-  frame with |lateral| < `lane_half_width_m` and a heading within `lead_max_heading_deg`;
-  its front is its centre plus half its length; both need a governing light.
+- `lead_proceeds`: the lead is the nearest vehicle ahead in the ego heading frame with
+  |lateral| < `lane_half_width_m` and a heading within `lead_max_heading_deg`; its front is
+  its centre plus half its length; both facts need a governing light.
+- `lead_stopped`: the front vehicle of the standing queue ahead of the ego (consecutive
+  standing vehicles in its lane, gaps of at most `QUEUE_GAP_M`), the paper's "first vehicle
+  in the lane": the one the light holds.
 - `blocker_ahead`: a non-vehicle (UNKNOWN*, PEDESTRIAN, BARRIER) in the ego's path, or a
   standing vehicle in the path that is not heading the ego's way (a car stuck across it); up
   to `blocker_past_line_m` past the stop line (the crosswalk), or `lead_max_dist_m` ahead
@@ -65,6 +68,9 @@ THROUGH_JUNCTION = (
     Behaviour.TURN_LEFT.value,
     Behaviour.TURN_RIGHT.value,
 )
+
+
+QUEUE_GAP_M = 12.0  # free space between two cars that still makes them one queue
 
 
 @dataclass(frozen=True)
@@ -215,7 +221,8 @@ def _ego_proceeds(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.nda
     moving = (ego.speed_mps >= sc.go_speed_mps) & (dist >= 0.0) & (dist <= sc.wait_dist_m)
     # first frame whose travelled arc reaches the stop line (s_m never decreases)
     cross = np.searchsorted(ego.s_m, ego.s_m + np.where(np.isfinite(dist), dist, 0.0))
-    in_time = cross - frames <= frames_for(sc.proceed_horizon_s, period_s)
+    # a crossing must be seen in the log: near its end the future is unknown, not "free"
+    in_time = (cross < len(dist)) & (cross - frames <= frames_for(sc.proceed_horizon_s, period_s))
     cross = np.minimum(cross, len(dist) - 1)
     stands = np.r_[0, np.cumsum(ego.stand)]
     no_stop = stands[cross + 1] - stands[frames] == 0
@@ -268,14 +275,13 @@ def _lead_facts(
         & (near["lateral_m"].abs() < sc.lane_half_width_m)
         & (near["heading_diff_rad"] < np.deg2rad(sc.lead_max_heading_deg))
     ]
-    lead = ahead.sort_values(["frame", "along_m"]).drop_duplicates("frame")
-    f = lead["frame"].to_numpy(np.int64)
-    lead = lead[ego.governed[f]]
+    ahead = ahead[ego.governed[ahead["frame"].to_numpy(np.int64)]]
+    ahead = ahead.sort_values(["frame", "along_m"], ignore_index=True)
+    stopped_rows = _queue_front_rows(ahead, ego)
+    lead = ahead.drop_duplicates("frame")
     f = lead["frame"].to_numpy(np.int64)
     front = ego.stop_dist_m[f] - (lead["along_m"] + lead["length_m"] / 2.0).to_numpy()
     vid = lead["track_id"].to_numpy(np.int64)
-    stopped = lead["stands_ahead"].to_numpy(bool)
-    stopped_rows = _rows(f[stopped], vid[stopped], _cm_array(front[stopped]))
 
     row = lead["row"].to_numpy(np.int64)
     key = full["key"].to_numpy(np.int64)
@@ -291,6 +297,39 @@ def _lead_facts(
     )
     proceed_rows = _rows(f[proceeds], vid[proceeds], _cm_array(speed[proceeds]))
     return stopped_rows, proceed_rows
+
+
+def _queue_front_rows(ahead: pd.DataFrame, ego: _Ego) -> list[Row]:
+    """lead_stopped rows: the front vehicle of the standing queue ahead of the ego, per frame.
+
+    The queue is the run of standing vehicles ahead in the ego's lane, nearest first, each
+    within QUEUE_GAP_M of the one behind it; the paper's rule looks at the first vehicle of
+    the lane, which is the one the light holds (the ego's direct lead may stand 20 m back).
+    `ahead` is sorted by frame, then distance ahead.
+    """
+    if ahead.empty:
+        return []
+    frame = ahead["frame"].to_numpy(np.int64)
+    along = ahead["along_m"].to_numpy(np.float64)
+    half = ahead["length_m"].to_numpy(np.float64) / 2.0
+    standing = ahead["stands_ahead"].to_numpy(bool)
+    first = np.r_[True, frame[1:] != frame[:-1]]
+    # the free space to the vehicle behind (the ego's front for the nearest one)
+    prev_front = np.r_[0.0, along[:-1] + half[:-1]]
+    gap = np.where(first, along - half, along - half - prev_front)
+    ok = standing & (gap <= QUEUE_GAP_M)
+    # a vehicle is in the queue while every vehicle before it in its frame is
+    broken = np.cumsum(~ok)
+    start = np.maximum.accumulate(np.where(first, np.arange(len(frame)), 0))
+    before = np.where(start > 0, broken[start - 1], 0)
+    in_queue = broken - before == 0
+    # the queue is a prefix of each frame's rows: its front is its last row
+    next_in_queue = np.r_[(frame[1:] == frame[:-1]) & in_queue[1:], False]
+    front_rows = np.flatnonzero(in_queue & ~next_in_queue)
+    f = frame[front_rows]
+    front = ego.stop_dist_m[f] - (along[front_rows] + half[front_rows])
+    vid = ahead["track_id"].to_numpy(np.int64)[front_rows]
+    return _rows(f, vid, _cm_array(front))
 
 
 def _blockers(near: pd.DataFrame, ego: _Ego, sc: SignalConfig) -> list[Row]:
