@@ -224,14 +224,16 @@ def _setup_list_rules(p: argparse.ArgumentParser) -> None:
 
 @command("list-rules", "List rule packs and their rules.", _setup_list_rules)
 def list_rules_cmd(args: argparse.Namespace) -> int:
-    from datalog import list_packs, load_pack
+    from datalog import list_packs, list_rules, load_pack
 
     names = [args.pack] if args.pack else list_packs()
+    rules = list_rules()
     for name in names:
         pack = _pack_or_config_error(load_pack, name)
         print(f"{pack.name}: {pack.description}")
-        for rule in pack.rules:
-            print(f"  {rule.id:<40} [{rule.severity}] {rule.description}")
+        for rule in rules:
+            if rule.pack == pack.name:
+                print(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}")
     return 0
 
 

@@ -1,0 +1,166 @@
+"""The command line as users and nightly jobs see it: exit codes, one-line errors, outputs."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from audit.cli import COMMANDS, build_parser, main
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_bags"
+REALBAGS = ROOT.parent / "shared" / "realbags"
+
+# realbag -> the Odometry topic that a user would remap as the ego (the rest have none)
+ODOMETRY = {
+    "cra-ros-pkg+robot_localization/test/test1.bag": "/husky_velocity_controller/odom",
+    "cra-ros-pkg+robot_localization/test/test2.bag": "/jackal_velocity_controller/odom",
+    "embarktrucks+embag/test/test.bag": "/base_pose_ground_truth",
+}
+
+
+def _realbags() -> list[Path]:
+    if not REALBAGS.is_dir():
+        return []
+    return sorted(
+        p for p in REALBAGS.rglob("*") if p.suffix in (".bag", ".mcap", ".db3") and p.is_file()
+    ) + sorted(p.parent for p in REALBAGS.rglob("metadata.yaml"))
+
+
+def _one_error_line(err: str) -> None:
+    lines = [ln for ln in err.splitlines() if ln.startswith("audit: error:")]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "path", _realbags(), ids=lambda p: str(p.relative_to(REALBAGS)) if REALBAGS in p.parents else p
+)
+def test_every_real_bag_audits_or_fails_with_one_line(
+    path: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rel = path.relative_to(REALBAGS).as_posix()
+    args = [str(path), "--out", str(tmp_path), "--quiet"]
+    if rel in ODOMETRY:
+        args += ["--topic", f"ego_odometry={ODOMETRY[rel]}"]
+    code = main(args)
+    captured = capsys.readouterr()
+    assert "Traceback" not in captured.err
+    if rel in ODOMETRY:
+        assert code == 0, captured.err
+        summary = json.loads((tmp_path / path.stem / "summary.json").read_text())
+        missing = [r for r, c in summary["coverage"].items() if not c["usable"]]
+        assert "objects" in missing  # and the report says which evidence was missing
+        assert "Missing evidence" in (tmp_path / path.stem / "report.md").read_text()
+    else:
+        assert code == 2
+        _one_error_line(captured.err)
+        assert str(path) in captured.err
+        run = json.loads((tmp_path / "run-summary.json").read_text())
+        assert run["exit_code"] == 2 and run["bags"][0]["status"] == "failed"
+
+
+def test_missing_ego_names_role_topic_and_option(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = REALBAGS / "cra-ros-pkg+robot_localization/test/test2.bag"
+    assert main([str(bag), "--out", str(tmp_path), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "ego_odometry" in err and "/carla/ego_vehicle/odometry" in err
+    assert "--topic ego_odometry=" in err
+
+
+def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    clean, dirty = SAMPLES / "clean_grid.bag", SAMPLES / "town_grid_100.bag"
+    assert main([str(clean), "--out", str(tmp_path / "a"), "--quiet"]) == 0
+    assert main([str(dirty), "--out", str(tmp_path / "b"), "--quiet"]) == 1
+    run = json.loads((tmp_path / "b" / "run-summary.json").read_text())
+    assert run["exit_code"] == 1 and run["bags"][0]["findings"] >= 1
+    for name in ("findings.csv", "frames.csv", "report.md", "summary.json"):
+        assert (tmp_path / "b" / "town_grid_100" / name).is_file()
+    # one unreadable log among good ones: the good one is still audited, the run exits 2
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(b"#ROSBAG V2.0\nnot really")
+    code = main([str(broken), str(clean), "--out", str(tmp_path / "c"), "--quiet"])
+    assert code == 2
+    run = json.loads((tmp_path / "c" / "run-summary.json").read_text())
+    assert [b["status"] for b in run["bags"]] == ["failed", "ok"]
+    assert (tmp_path / "c" / "clean_grid" / "report.md").is_file()
+    _one_error_line(capsys.readouterr().err)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--rules", "no_such_pack"], "no_such_pack"),
+        (["--topic", "front=/x"], "unknown role 'front'"),
+        (["--invoke", "uncertainty"], "--perception"),
+        (["--threshold", "high", "--perception"], "--threshold"),
+    ],
+)
+def test_bad_options_give_one_line_and_exit_2(
+    args: list[str], needle: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main([str(SAMPLES / "clean_grid.bag"), "--out", str(tmp_path), *args])
+    err = capsys.readouterr().err
+    assert code == 2
+    _one_error_line(err)
+    assert needle in err
+    assert not (tmp_path / "clean_grid").exists()
+
+
+def test_bad_config_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[clusters]\nepsilon = 3\n")
+    code = main([str(SAMPLES / "clean_grid.bag"), "--config", str(cfg), "--out", str(tmp_path)])
+    assert code == 2
+    err = capsys.readouterr().err
+    _one_error_line(err)
+    assert "epsilon" in err and str(cfg) in err
+
+
+def test_missing_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main([str(tmp_path / "nope.bag"), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    _one_error_line(capsys.readouterr().err)
+
+
+def test_existing_output_is_replaced_whole(tmp_path: Path) -> None:
+    bag = tmp_path / "town_grid_100.bag"
+    shutil.copy(SAMPLES / "town_grid_100.bag", bag)
+    out = tmp_path / "out"
+    (out / "town_grid_100").mkdir(parents=True)
+    (out / "town_grid_100" / "stale.txt").write_text("old")
+    assert main([str(bag), "--out", str(out), "--quiet"]) == 1
+    assert not (out / "town_grid_100" / "stale.txt").exists()
+
+
+def test_every_command_has_help() -> None:
+    parser = build_parser()
+    text = parser.format_help()
+    for name, (help_text, _, _) in COMMANDS.items():
+        assert name in text
+        assert help_text.strip()
+
+
+def test_list_rules_and_explain(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["list-rules"]) == 0
+    out = capsys.readouterr().out
+    assert "traffic_light.green_contradicted" in out and "obstacle." in out
+    rule = next(w for w in out.split() if w.startswith("obstacle."))
+    assert main(["explain", rule]) == 0
+    assert rule in capsys.readouterr().out
+    assert main(["explain", "traffic_light.nope"]) == 2
+    _one_error_line(capsys.readouterr().err)
+
+
+def test_python_dash_m_works() -> None:
+    import subprocess
+    import sys
+
+    proc = subprocess.run(
+        [sys.executable, "-m", "audit", "--help"], capture_output=True, text=True, check=False
+    )
+    assert proc.returncode == 0 and "simulate" in proc.stdout
