@@ -38,9 +38,25 @@ def _load_commands() -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     _load_commands()
+    from audit.run_command import EXIT_CODES
+
     parser = argparse.ArgumentParser(
         prog="audit",
-        description="Audit autonomous-driving logs with commonsense reasoning.",
+        usage="audit LOG [LOG ...] [options]\n       audit COMMAND [options]",
+        description=(
+            "Audit autonomous-driving logs with commonsense reasoning: the behaviour of the\n"
+            "other road users is checked against traffic-light and object claims, and every\n"
+            "inconsistency is reported with an explanation. `audit run --help` lists the\n"
+            "options of an audit."
+        ),
+        epilog=(
+            "examples:\n"
+            "  audit sample_bags/town_grid_100.bag\n"
+            "  audit logs/*.mcap --out nightly/ --rules traffic_light\n"
+            "  audit eval sample_bags/town_grid_100.bag\n"
+            "  audit simulate --scenario obstacle --out deer.bag --obstacle animal\n\n"
+            + EXIT_CODES
+        ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -1,0 +1,77 @@
+"""Docs that cannot drift: README help text, install/test commands, documented config keys."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from audit.cli import build_parser
+from audit.config import AuditConfig, config_from_mapping
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def help_text() -> str:
+    """`audit --help` as the README shows it (100 columns)."""
+    import os
+
+    old = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "100"
+    try:
+        return build_parser().format_help().rstrip()
+    finally:
+        if old is None:
+            del os.environ["COLUMNS"]
+        else:
+            os.environ["COLUMNS"] = old
+
+
+def test_readme_shows_the_current_help() -> None:
+    assert help_text() in README, "README's `audit --help` block is stale: run this file"
+
+
+def test_ci_runs_the_readme_commands() -> None:
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    blocks = re.findall(r"```sh\n(.*?)\n```", README, flags=re.S)
+    setup, test = blocks[0], blocks[1]
+    install = setup.split("&&")[2].strip()
+    assert install in ci
+    assert test.strip() in ci
+
+
+def test_config_doc_parses_and_covers_every_key() -> None:
+    doc = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
+    block = re.search(r"```toml\n(.*?)\n```", doc, flags=re.S)
+    assert block
+    data = tomllib.loads(block.group(1))
+    cfg = config_from_mapping(data, where="docs/config.md")
+    defaults = AuditConfig()
+    for section in ("align", "signals", "clusters", "invoke", "perception", "report"):
+        documented = set(data[section])
+        known = {f.name for f in dataclasses.fields(getattr(defaults, section))}
+        assert documented == known, f"[{section}] documented {documented ^ known} differ"
+        # the documented values are the defaults
+        assert getattr(cfg, section) == getattr(defaults, section), section
+
+
+@pytest.mark.parametrize("name", ["log-contract.md", "config.md", "findings.md", "simulate.md"])
+def test_linked_docs_exist(name: str) -> None:
+    assert f"docs/{name}" in README and (ROOT / "docs" / name).is_file()
+
+
+if __name__ == "__main__":  # regenerate the README help block
+    text = re.sub(
+        r"(`audit --help`:\n\n```text\n)(.*?)(\n```)",
+        lambda m: m.group(1) + help_text() + m.group(3),
+        README,
+        count=1,
+        flags=re.S,
+    )
+    (ROOT / "README.md").write_text(text, encoding="utf-8")
+    sys.exit(0)
