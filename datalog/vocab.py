@@ -174,6 +174,13 @@ SIGNALS: dict[str, Predicate] = {
             "the road narrows (a lane ends) Dist_cm ahead of cluster C",
         ),
         Predicate("ego_in_cluster", ("F", "C"), "the ego is a member of cluster C (at F)"),
+        # --- appended ----------------------------------------------------------------------
+        Predicate(
+            "claim_light_soon",
+            ("F", "S", "State"),
+            "within the settle time after F, the claim of source S changes to State (the "
+            "light is turning: behaviour may already follow the new state)",
+        ),
     )
 }
 

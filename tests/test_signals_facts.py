@@ -248,3 +248,14 @@ def test_a_gap_ends_the_queue() -> None:
     stopped = {int(r[0]): r for r in _facts(scene)["lead_stopped"]}
     late = [stopped[f] for f in range(200, N) if f in stopped]
     assert late and {r[1] for r in late} == {2}
+
+
+def test_claim_light_soon_marks_the_frames_before_a_change() -> None:
+    claims = light_claims(N, "red")
+    claims.loc[claims["frame"] >= 100, "state"] = "green"
+    scene = Scene(
+        profile_x(N, 20.0, 10.0), np.zeros(N), light_claims={"/labels/traffic_light": claims}
+    )
+    soon = _facts(scene)["claim_light_soon"]
+    # settle time 0.5 s at 10 Hz: frames 95..99 see the change to green coming
+    assert sorted(soon) == [(f, "/labels/traffic_light", "green") for f in range(95, 100)]

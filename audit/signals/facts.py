@@ -114,6 +114,9 @@ def build_facts(
     ego = _ego_state(tables, sc, period_s)
     facts: dict[str, list[Row]] = {name: [] for name in SIGNALS}
     facts["claim_light"] = _claim_light(tables, selected)
+    facts["claim_light_soon"] = _claim_light_soon(
+        tables, selected, frames_for(sc.claim_settle_s, period_s)
+    )
     facts["object_source"] = [(str(s),) for s in tables.object_claims]
     facts["governed"] = _governed(ego, selected)
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
@@ -488,6 +491,27 @@ def _claim_light(tables: LogTables, selected: np.ndarray) -> list[Row]:
         states = claims["state"].astype(str).to_numpy()[ok]
         out += [(int(fr), str(source), str(s)) for fr, s in zip(f[ok], states)]
     return out
+
+
+def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int) -> list[Row]:
+    """(F, S, State): within `ahead` frames after F the claim of S changes to State."""
+    n = len(selected)
+    out: set[Row] = set()
+    for source, claims in tables.light_claims.items():
+        if claims.empty:
+            continue
+        state = np.full(n, "", dtype=object)
+        f = claims["frame"].to_numpy(np.int64)
+        ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < n)
+        state[f[ok]] = claims["state"].astype(str).to_numpy()[ok]
+        for d in range(1, ahead + 1):
+            later = np.r_[state[d:], np.full(d, "", dtype=object)]
+            change = selected & (state != "") & (later != "") & (later != state)
+            out.update(
+                (int(fr), str(source), str(st))
+                for fr, st in zip(np.flatnonzero(change), later[change])
+            )
+    return sorted(out)
 
 
 # --- helpers ---------------------------------------------------------------------------------
