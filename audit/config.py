@@ -66,8 +66,8 @@ class SignalConfig:
     lead_max_heading_deg: float = 30.0  # a lead vehicle heads within this of the ego heading
     junction_near_m: float = 2.0  # cross traffic counts this close to the junction polygon
     blocker_past_line_m: float = 6.0  # blockers up to this far past the stop line (crosswalk)
-    track_gap_s: float = 0.5
-    claim_settle_s: float = 0.5  # claim_light_soon: the claim changes within this time  # a track missing longer than this starts a new segment
+    track_gap_s: float = 0.5  # a track missing longer than this starts a new segment
+    claim_settle_s: float = 0.5  # claim_light_soon: the claim changes within this time
 
 
 @dataclass(frozen=True)

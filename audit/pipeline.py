@@ -151,7 +151,7 @@ def _add_offline_light_claims(
     """Run the traffic-light model on the camera; add its claims as `offline/traffic_light`."""
     from dataclasses import replace
 
-    from perception import load_model
+    from perception import load_light_model
     from perception.errors import ModelError
 
     if tables.camera is None or len(tables.camera) == 0:
@@ -160,7 +160,7 @@ def _add_offline_light_claims(
             "camera_compressed), which this log lacks"
         )
     try:
-        model = load_model(cfg.perception.light_model)
+        model = load_light_model(cfg.perception.light_model)
     except ModelError as err:
         raise ConfigError(str(err)) from err
     n = tables.n_frames

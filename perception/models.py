@@ -46,7 +46,8 @@ class LightPrediction(Prediction):
 
     @property
     def is_red(self) -> np.ndarray:
-        return self.label == RED_INDEX
+        out: np.ndarray = self.label == RED_INDEX
+        return out
 
 
 @dataclass(frozen=True)
@@ -164,3 +165,14 @@ def wrap(net: nn.Module, config: ModelConfig) -> Model:
     if config.task is Task.TRAFFIC_LIGHT:
         return LightModel(net, config)
     return BehaviourModel(net, config)
+
+
+def set_threads(n: int) -> None:
+    """Torch CPU threads for inference (audit/ may not import torch itself).
+
+    On an oversubscribed CPU two threads wait on each other at every op: with 2 cores
+    shared by other work, 1 thread ran the light model 2.6x faster than 2 (bench_perception).
+    """
+    if n < 1:
+        raise ModelError(f"threads must be >= 1, got {n}")
+    torch.set_num_threads(n)

@@ -18,6 +18,14 @@ def conv_bn_relu(
     )
 
 
+def evidence_head(in_features: int, n_classes: int) -> nn.Linear:
+    """Final layer whose outputs start positive: evidence is ReLU(logits), and a class whose
+    logits start negative everywhere gets no gradient through the ReLU and never learns."""
+    head = nn.Linear(in_features, n_classes)
+    nn.init.constant_(head.bias, 1.0)
+    return head
+
+
 class LightNet(nn.Module):
     """A plain conv stack with max- and mean-pooled features.
 
@@ -35,7 +43,7 @@ class LightNet(nn.Module):
             conv_bn_relu(2 * w, 4 * w, stride=2),
             conv_bn_relu(4 * w, 4 * w),
         )
-        self.head = nn.Linear(8 * w, n_classes)
+        self.head = evidence_head(8 * w, n_classes)
 
     def forward(self, x: Tensor) -> Tensor:
         f = self.features(x)
@@ -45,7 +53,7 @@ class LightNet(nn.Module):
 
 
 class ResNeXtBlock(nn.Module):
-    """Bottleneck with a grouped 3x3 convolution (Xie et al. 2017), projection when shapes differ."""
+    """Bottleneck with a grouped 3x3 conv (Xie et al. 2017); projection when shapes differ."""
 
     def __init__(
         self, in_ch: int, out_ch: int, *, stride: int, cardinality: int, bottleneck: int
@@ -83,7 +91,8 @@ class CompactResNeXt(nn.Module):
         cardinality: int = 8,
     ) -> None:
         super().__init__()
-        layers: list[nn.Module] = [conv_bn_relu(in_channels, stem_width)]
+        # stride-2 stem: full-resolution layers dominate the cost on a CPU
+        layers: list[nn.Module] = [conv_bn_relu(in_channels, stem_width, stride=2)]
         ch = stem_width
         for _ in range(stages):
             out_ch = 2 * ch
@@ -99,7 +108,7 @@ class CompactResNeXt(nn.Module):
                 )
             ch = out_ch
         self.features = nn.Sequential(*layers)
-        self.head = nn.Linear(ch, n_classes)
+        self.head = evidence_head(ch, n_classes)
 
     def forward(self, x: Tensor) -> Tensor:
         out: Tensor = self.head(self.features(x).mean(dim=(2, 3)))

@@ -225,7 +225,15 @@ def _rain(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     mh = min(mirror.shape[0], h - horizon)
     road = img[horizon : horizon + mh]
     road[:] = cv2.addWeighted(road, 0.65, mirror[:mh], 0.35, 0)
-    img = _hue_shift_red(img, float(rng.uniform(0.25, 0.6)))
+    # water on the windshield: lit lamps smear into vertical streaks over the whole head,
+    # and red reads as orange or amber
+    lamps = np.zeros_like(img)
+    lit = img.max(axis=2).astype(np.int16) - img.min(axis=2) > 120
+    lamps[lit] = img[lit]
+    k = int(rng.integers(11, 27)) | 1
+    smear = cv2.GaussianBlur(cv2.blur(lamps, (1, k)), (3, 3), 0)
+    img = cv2.addWeighted(img, 1.0, smear, float(rng.uniform(1.5, 2.6)), 0)
+    img = _hue_shift_red(img, float(rng.uniform(0.45, 1.0)))
     streaks = np.zeros_like(img)
     for _ in range(int(rng.integers(60, 120))):
         x, y = int(rng.integers(w)), int(rng.integers(h))

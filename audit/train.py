@@ -1,0 +1,327 @@
+"""Training glue: datasets from generated bags, then `perception`'s training on arrays.
+
+`audit train MODEL --bags A.bag B.bag --out DIR` calls `train_command`. The traffic-light
+model learns red (ground truth has a governing light and its state is red) versus not red
+from the front camera; the behaviour model learns the six event classes of
+`audit.signals.build_events` from bird's-eye rasters around each vehicle.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from audit.config import SignalConfig
+from audit.errors import ConfigError, IngestError
+from audit.ingest import read_log
+from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
+from datalog.vocab import PAPER_BEHAVIOURS, LightState
+from perception import Model, default_config, resize_images, save_model
+from perception.config import ModelConfig, Task
+from perception.raster import RASTER_CHANNELS, Pose, RasterSpec, rasterize
+from perception.train import EpochStats, TrainConfig, TrainReport
+from perception.train import train_behaviour_model as _train_behaviour
+from perception.train import train_light_model as _train_light
+
+Say = Callable[[str], None]
+BLOCK_FRAMES = 100  # validation holds out whole blocks of frames: neighbours are near-twins
+TRAIL_S = 2.0  # past trajectory drawn into a behaviour raster
+SAMPLES_PER_EVENT = 8  # frames sampled evenly inside each event
+
+
+@dataclass(frozen=True)
+class Dataset:
+    inputs: np.ndarray  # light: uint8 (n, h, w, 3); behaviour: uint8 (n, C, H, W)
+    labels: np.ndarray  # int64 indices into the model's label names
+    groups: np.ndarray  # int64, split unit: (bag, block of frames)
+    bags: tuple[str, ...]
+
+
+def red_labels(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
+    """Per camera frame: 1 red, 0 not red, -1 no ground truth for that frame."""
+    out = np.full(len(frames), -1, dtype=np.int64)
+    if truth is None or truth.empty:
+        return out
+    by_frame = truth.drop_duplicates("frame").set_index("frame")
+    known = np.isin(frames, by_frame.index.to_numpy())
+    rows = by_frame.loc[frames[known]]
+    red = rows["has_light"].to_numpy(dtype=bool) & (rows["state"].to_numpy() == LightState.RED)
+    out[known] = red.astype(np.int64)
+    return out
+
+
+def _read(path: Path, topics: Mapping[Role, str]) -> LogTables:
+    return read_log(path, {**DEFAULT_TOPICS, **topics})
+
+
+def light_dataset(
+    bags: Sequence[Path],
+    config: ModelConfig,
+    *,
+    topics: Mapping[Role, str] | None = None,
+    stride: int = 1,
+    say: Say | None = None,
+) -> Dataset:
+    """Camera frames resized to the model's input, labelled from /ground_truth/traffic_light."""
+    images: list[np.ndarray] = []
+    labels: list[np.ndarray] = []
+    groups: list[np.ndarray] = []
+    for b, path in enumerate(bags):
+        tables = _read(Path(path), topics or {})
+        if tables.camera is None or len(tables.camera) == 0:
+            raise IngestError(f"{path}: no front-camera images (role camera / camera_compressed)")
+        if tables.truth_light is None or tables.truth_light.empty:
+            raise IngestError(f"{path}: no ground truth on role {Role.TRUTH_LIGHT.value}")
+        first = len(labels)
+        for frames, batch in tables.camera.iter_batches(256):
+            y = red_labels(tables.truth_light, frames)
+            ok = (y >= 0) & (frames % stride == 0)
+            images.append(resize_images(batch[ok], config.input_height, config.input_width))
+            labels.append(y[ok])
+            groups.append(b * 1_000_000 + frames[ok] // BLOCK_FRAMES)
+        if say:
+            mine = np.concatenate(labels[first:]) if labels[first:] else np.zeros(0)
+            say(f"{path}: {len(mine)} labelled frames, {int(mine.sum())} red")
+    if not labels or not sum(len(x) for x in labels):
+        raise IngestError(f"no labelled camera frames in {', '.join(map(str, bags))}")
+    return Dataset(
+        np.concatenate(images), np.concatenate(labels), np.concatenate(groups), _names(bags)
+    )
+
+
+def _names(bags: Sequence[Path]) -> tuple[str, ...]:
+    return tuple(Path(b).name for b in bags)
+
+
+def _vehicle_poses(tables: LogTables) -> pd.DataFrame:
+    """frame, track_id, x_m, y_m, yaw_rad, length_m, width_m of every vehicle, ego as -1."""
+    cols = ["frame", "track_id", "x_m", "y_m", "yaw_rad", "length_m", "width_m"]
+    ego = tables.ego.assign(track_id=-1, length_m=4.6, width_m=2.0)[cols]
+    return pd.concat([ego, tables.objects[cols]], ignore_index=True)
+
+
+def behaviour_samples(
+    tables: LogTables, events: pd.DataFrame, spec: RasterSpec, bag_index: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(rasters, label indices, groups) from a few frames inside each behaviour event."""
+    names = [b.value for b in PAPER_BEHAVIOURS]
+    order = list(default_config("behaviour_resnext").label_names)
+    poses = _vehicle_poses(tables)
+    by_frame = {f: g.to_numpy() for f, g in poses.groupby("frame")[poses.columns[1:]]}
+    tracks = {t: g.sort_values("frame") for t, g in poses.groupby("track_id")}
+    areas = [np.asarray(p) for p in tables.junctions["polygon"]]
+    period_s = float(np.median(np.diff(tables.stamps_ns))) / 1e9 if tables.n_frames > 1 else 0.1
+    trail_frames = max(2, round(TRAIL_S / period_s))
+    rasters, labels, groups = [], [], []
+    for ev in events[events["behaviour"].isin(names)].itertuples():
+        track = tracks.get(int(ev.track_id))
+        if track is None:
+            continue
+        n = SAMPLES_PER_EVENT
+        for frame in np.unique(np.linspace(ev.first_frame, ev.last_frame, n).round()):
+            rows = track[track["frame"] <= frame].tail(trail_frames)
+            if rows.empty or int(rows["frame"].iloc[-1]) != frame:
+                continue
+            me = rows.iloc[-1]
+            here = by_frame[int(frame)]
+            others = here[here[:, 0] != ev.track_id][:, 1:]
+            rasters.append(
+                rasterize(
+                    Pose(float(me.x_m), float(me.y_m), float(me.yaw_rad)),
+                    (float(me.length_m), float(me.width_m)),
+                    others=others,
+                    areas=areas,
+                    trail_xy_m=rows[["x_m", "y_m"]].to_numpy(),
+                    spec=spec,
+                )
+            )
+            labels.append(order.index(str(ev.behaviour)))
+            groups.append(bag_index * 1_000_000 + int(ev.event_id))
+    shape = (0, len(RASTER_CHANNELS), spec.size_px, spec.size_px)
+    return (
+        np.stack(rasters) if rasters else np.zeros(shape, dtype=np.uint8),
+        np.asarray(labels, dtype=np.int64),
+        np.asarray(groups, dtype=np.int64),
+    )
+
+
+def behaviour_dataset(
+    bags: Sequence[Path],
+    config: ModelConfig,
+    *,
+    topics: Mapping[Role, str] | None = None,
+    signals: SignalConfig | None = None,
+    say: Say | None = None,
+) -> Dataset:
+    from audit.signals.events import build_events  # local: signals is a sibling floor's work
+
+    spec = RasterSpec(config.input_height, float(config.arch.get("resolution_m", 0.5)))
+    parts = []
+    for b, path in enumerate(bags):
+        tables = _read(Path(path), topics or {})
+        events = build_events(tables, signals or SignalConfig())
+        parts.append(behaviour_samples(tables, events, spec, b))
+        if say:
+            say(f"{path}: {len(parts[-1][1])} behaviour samples from {len(events)} events")
+    x, y, g = (np.concatenate([p[i] for p in parts]) for i in range(3))
+    if not len(y):
+        raise IngestError(f"no behaviour events in {', '.join(map(str, bags))}")
+    return Dataset(x, y, g, _names(bags))
+
+
+def _format_report(report: TrainReport) -> str:
+    lines = [
+        f"{report.model}: validation accuracy {report.accuracy:.4f} "
+        f"({report.n_val} held out, {report.n_train} trained, best epoch {report.best_epoch})"
+    ]
+    for name, m in report.per_class.items():
+        lines.append(
+            f"  {name:18s} precision {m.precision:.3f} recall {m.recall:.3f} "
+            f"f1 {m.f1:.3f} support {m.support}"
+        )
+    return "\n".join(lines)
+
+
+def train_command(
+    model: str,
+    bags: Sequence[Path],
+    out: Path | None = None,
+    *,
+    train: TrainConfig | None = None,
+    topics: Mapping[Role, str] | None = None,
+    stride: int = 1,
+    command_line: str = "",
+    say: Say | None = print,
+) -> TrainReport:
+    """Build the dataset for `model` from `bags`, train, write weights + JSON into `out`.
+
+    `out` defaults to perception/weights/. Returns the validation report, also stored in
+    the model's JSON config as `metrics`.
+    """
+    if not bags:
+        raise ConfigError("audit train: give at least one bag with --bags")
+    cfg = default_config(model)
+    train = train or TrainConfig()
+
+    def epoch_line(s: EpochStats) -> None:
+        if say:
+            say(f"epoch {s.epoch}/{s.epochs}: loss {s.train_loss:.4f} val acc {s.val_accuracy:.4f}")
+
+    trained: Model
+    if cfg.task is Task.TRAFFIC_LIGHT:
+        data = light_dataset(bags, cfg, topics=topics, stride=stride, say=say)
+        trained, report = _train_light(
+            data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
+        )
+    else:
+        data = behaviour_dataset(bags, cfg, topics=topics, say=say)
+        trained, report = _train_behaviour(
+            data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
+        )
+    metrics = {**report.to_dict(), "bags": list(data.bags), "train_config": asdict(train)}
+    command = command_line or _describe(model, bags, out, train, stride)
+    path = save_model(trained, out, training_command=command, metrics=metrics)
+    if say:
+        say(_format_report(report))
+        say(f"wrote {path} and {path.with_suffix('.pt')}")
+    return report
+
+
+def _describe(
+    model: str, bags: Sequence[Path], out: Path | None, train: TrainConfig, stride: int
+) -> str:
+    parts = ["audit", "train", model, "--bags", *map(str, bags)]
+    if out is not None:
+        parts += ["--out", str(out)]
+    parts += ["--epochs", str(train.epochs), "--anneal-epochs", str(train.anneal_epochs)]
+    parts += ["--seed", str(train.seed), "--stride", str(stride)]
+    return shlex.join(parts)
+
+
+# CLI glue: `audit/train_command.py` registers `train` with these (see audit.cli.command).
+TRAIN_HELP = "Train a perception model on generated bags (weights + JSON config)."
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", help="registered model name (see `audit list-models`)")
+    p.add_argument("--bags", nargs="+", type=Path, required=True, help="training logs")
+    p.add_argument("--out", type=Path, default=None, help="folder (default perception/weights)")
+    p.add_argument("--epochs", type=int, default=TrainConfig.epochs, help="default %(default)s")
+    p.add_argument("--seed", type=int, default=TrainConfig.seed, help="same seed, same weights")
+    p.add_argument("--batch", type=int, default=TrainConfig.batch, help="default %(default)s")
+    p.add_argument("--lr", type=float, default=TrainConfig.lr, help="peak one-cycle rate")
+    p.add_argument(
+        "--anneal-epochs",
+        type=int,
+        default=TrainConfig.anneal_epochs,
+        help="epochs over which the KL weight grows to 1 (lambda_t = min(1, t / T))",
+    )
+    p.add_argument("--stride", type=int, default=1, help="use every Nth camera frame")
+    p.add_argument(
+        "--threads", type=int, default=TrainConfig.threads, help="torch CPU threads (default 2)"
+    )
+
+
+def run_train(args: argparse.Namespace) -> int:
+    if min(args.epochs, args.batch, args.stride, args.threads) < 1:
+        raise ConfigError("audit train: --epochs, --batch, --stride and --threads must be >= 1")
+    train = TrainConfig(
+        epochs=args.epochs,
+        seed=args.seed,
+        batch=args.batch,
+        lr=args.lr,
+        anneal_epochs=args.anneal_epochs,
+        threads=args.threads,
+    )
+    train_command(args.model, args.bags, args.out, train=train, stride=args.stride)
+    return 0
+
+
+@dataclass(frozen=True)
+class LightEvaluation:
+    bag: str
+    frames: int
+    red_frames: int
+    accuracy: float
+    red_recall: float
+    red_precision: float
+    mean_aleatoric: float
+    mean_epistemic: float
+
+
+def evaluate_light_model(
+    bags: Sequence[Path],
+    model: str = "tl_evidential",
+    weights_dir: Path | None = None,
+    *,
+    topics: Mapping[Role, str] | None = None,
+) -> list[LightEvaluation]:
+    """Score a trained traffic-light model per bag against /ground_truth/traffic_light."""
+    from perception import load_light_model
+
+    net = load_light_model(model, weights_dir)
+    out = []
+    for path in bags:
+        data = light_dataset([path], net.config, topics=topics)
+        pred = net.predict(data.inputs)
+        y = data.labels == 1
+        hit = pred.is_red
+        out.append(
+            LightEvaluation(
+                bag=Path(path).name,
+                frames=len(y),
+                red_frames=int(y.sum()),
+                accuracy=float(np.mean(hit == y)),
+                red_recall=float(hit[y].mean()) if y.any() else float("nan"),
+                red_precision=float(y[hit].mean()) if hit.any() else float("nan"),
+                mean_aleatoric=float(pred.aleatoric.mean()),
+                mean_epistemic=float(pred.epistemic.mean()),
+            )
+        )
+    return out

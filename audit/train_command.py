@@ -1,0 +1,29 @@
+"""`audit train MODEL --bags ...`: registers the training command (audit/train.py does the work)."""
+
+from __future__ import annotations
+
+import argparse
+
+from audit.cli import command
+from audit.train import TRAIN_HELP, add_train_arguments, run_train
+
+_EPILOG = """\
+examples:
+  audit simulate --scenario intersection --seed 101 --duration 120 --out train/a.bag
+  audit train tl_evidential --bags train/*.bag --epochs 8
+  audit train behaviour_resnext --bags train/*.bag --out my_weights/
+
+Labels come from the ground-truth topics (/ground_truth/traffic_light, the tracks' own
+trajectories for behaviour); the weights and their JSON config (input size, normalisation,
+labels, sha256, this command, validation metrics) are written together.
+"""
+
+
+def _setup(p: argparse.ArgumentParser) -> None:
+    add_train_arguments(p)
+    p.epilog = _EPILOG
+
+
+@command("train", TRAIN_HELP, _setup)
+def train(args: argparse.Namespace) -> int:
+    return run_train(args)

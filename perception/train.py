@@ -1,0 +1,280 @@
+"""Training on arrays: evidential loss, annealed KL, a held-out split and a metrics report.
+
+Deterministic for a seed on the CPU: the init, the split, the batch order and the
+augmentation all draw from generators seeded here, and torch runs on a fixed thread count.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from perception.config import ModelConfig, Task
+from perception.errors import ModelError
+from perception.evidential import annealing_coefficient, dirichlet_alpha, evidential_mse_loss
+from perception.models import BehaviourModel, LightModel, Model, resize_images
+from perception.registry import create_model, default_config
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 12
+    batch: int = 64
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    anneal_epochs: int = 10  # T of lambda_t = min(1, t / T)
+    val_fraction: float = 0.2
+    seed: int = 0
+    threads: int = 2
+    hflip: bool = True  # mirror augmentation; never for behaviour (it swaps left and right)
+
+
+@dataclass(frozen=True)
+class EpochStats:
+    epoch: int  # 1-based
+    epochs: int
+    train_loss: float
+    val_accuracy: float
+    kl_weight: float
+
+
+@dataclass(frozen=True)
+class ClassMetrics:
+    precision: float
+    recall: float
+    f1: float
+    support: int
+
+
+@dataclass(frozen=True)
+class TrainReport:
+    model: str
+    accuracy: float  # on the validation split, with the kept (best) weights
+    per_class: dict[str, ClassMetrics]
+    n_train: int
+    n_val: int
+    best_epoch: int
+    seed: int
+    history: tuple[EpochStats, ...] = field(default=())
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+Progress = Callable[[EpochStats], None]
+
+
+def class_metrics(
+    truth: np.ndarray, pred: np.ndarray, label_names: tuple[str, ...]
+) -> dict[str, ClassMetrics]:
+    out: dict[str, ClassMetrics] = {}
+    for i, name in enumerate(label_names):
+        tp = int(np.sum((pred == i) & (truth == i)))
+        fp = int(np.sum((pred == i) & (truth != i)))
+        fn = int(np.sum((pred != i) & (truth == i)))
+        precision = tp / (tp + fp) if tp + fp else 0.0
+        recall = tp / (tp + fn) if tp + fn else 0.0
+        f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+        out[name] = ClassMetrics(precision, recall, f1, tp + fn)
+    return out
+
+
+def split_indices(
+    n: int, val_fraction: float, seed: int, groups: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(train, val) indices. With groups, whole groups go to validation: neighbouring frames
+    of a log are near-duplicates, and splitting them would leak the answer."""
+    rng = np.random.default_rng(seed)
+    if groups is None:
+        order = rng.permutation(n)
+        n_val = max(1, round(n * val_fraction)) if n > 1 else 0
+        return np.sort(order[n_val:]), np.sort(order[:n_val])
+    groups = np.asarray(groups)
+    if len(groups) != n:
+        raise ModelError(f"groups has {len(groups)} entries for {n} samples")
+    unique = rng.permutation(np.unique(groups))
+    sizes = np.array([np.sum(groups == g) for g in unique])
+    k = int(np.searchsorted(np.cumsum(sizes), n * val_fraction)) + 1
+    val_mask = np.isin(groups, unique[: min(k, len(unique) - 1)])
+    return np.flatnonzero(~val_mask), np.flatnonzero(val_mask)
+
+
+def _label_indices(labels: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    arr = np.asarray(labels)
+    if arr.dtype.kind in "US" or arr.dtype == object:
+        lookup = {n: i for i, n in enumerate(names)}
+        bad = sorted({str(v) for v in arr if str(v) not in lookup})
+        if bad:
+            raise ModelError(f"unknown label {bad[0]!r}; labels are: {', '.join(names)}")
+        return np.array([lookup[str(v)] for v in arr], dtype=np.int64)
+    idx = arr.astype(np.int64)
+    if len(idx) and (idx.min() < 0 or idx.max() >= len(names)):
+        raise ModelError(f"label indices must lie in 0..{len(names) - 1}")
+    return idx
+
+
+def _augment(x: Tensor, gen: torch.Generator) -> Tensor:
+    flip = torch.rand(len(x), generator=gen) < 0.5
+    x = x.clone()
+    x[flip] = x[flip].flip(dims=[3])
+    return x
+
+
+def _fit(
+    model: Model,
+    inputs: np.ndarray,
+    labels: np.ndarray,
+    cfg: TrainConfig,
+    progress: Progress | None,
+    groups: np.ndarray | None,
+) -> TrainReport:
+    names = model.config.label_names
+    y = _label_indices(labels, names)
+    if len(inputs) != len(y):
+        raise ModelError(f"model {model.name}: {len(inputs)} inputs but {len(y)} labels")
+    if len(y) < 2:
+        raise ModelError(f"model {model.name}: need at least 2 samples to train, got {len(y)}")
+    train_idx, val_idx = split_indices(len(y), cfg.val_fraction, cfg.seed, groups)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    onehot = torch.nn.functional.one_hot(torch.from_numpy(y), len(names)).float()
+    opt = torch.optim.AdamW(model.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=cfg.lr, total_steps=cfg.epochs * max(1, -(-len(train_idx) // cfg.batch))
+    )
+    hflip = cfg.hflip and model.config.task is Task.TRAFFIC_LIGHT
+    best_acc, best_epoch, best_state = -1.0, 0, copy.deepcopy(model.net.state_dict())
+    history: list[EpochStats] = []
+    for epoch in range(1, cfg.epochs + 1):
+        kl_weight = annealing_coefficient(epoch, cfg.anneal_epochs)
+        model.net.train()
+        total, seen = 0.0, 0
+        order = torch.randperm(len(train_idx), generator=gen).numpy()
+        for start in range(0, len(order), cfg.batch):
+            idx = train_idx[order[start : start + cfg.batch]]
+            x = model.to_tensor(inputs[idx])
+            if hflip:
+                x = _augment(x, gen)
+            loss = evidential_mse_loss(dirichlet_alpha(model.net(x)), onehot[idx], kl_weight)
+            opt.zero_grad(set_to_none=True)
+            torch.autograd.backward(loss)
+            opt.step()
+            sched.step()
+            total += float(loss.detach()) * len(idx)
+            seen += len(idx)
+        recalibrate_batchnorm(model, inputs, train_idx, cfg.batch)
+        acc = _accuracy(model, inputs, y, val_idx, cfg.batch)
+        stats = EpochStats(epoch, cfg.epochs, total / max(seen, 1), acc, kl_weight)
+        history.append(stats)
+        if progress is not None:
+            progress(stats)
+        if acc > best_acc:
+            best_acc, best_epoch = acc, epoch
+            best_state = copy.deepcopy(model.net.state_dict())
+    model.net.load_state_dict(best_state)
+    model.net.eval()
+    pred = model.predict(inputs[val_idx], batch=cfg.batch).label if len(val_idx) else y[:0]
+    return TrainReport(
+        model=model.name,
+        accuracy=float(np.mean(pred == y[val_idx])) if len(val_idx) else float("nan"),
+        per_class=class_metrics(y[val_idx], pred, names),
+        n_train=len(train_idx),
+        n_val=len(val_idx),
+        best_epoch=best_epoch,
+        seed=cfg.seed,
+        history=tuple(history),
+    )
+
+
+def recalibrate_batchnorm(model: Model, inputs: np.ndarray, idx: np.ndarray, batch: int) -> None:
+    """Recompute every BatchNorm's running statistics as exact averages over `inputs[idx]`.
+
+    The running averages lag behind weights that move fast (one-cycle learning rate, few
+    steps); on sparse rasters the lag alone drops eval-mode accuracy from 100 % to chance.
+    """
+    norms = [m for m in model.net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not norms or not len(idx):
+        return
+    momenta = [m.momentum for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None  # cumulative average over the pass below
+    model.net.train()
+    with torch.no_grad():
+        for start in range(0, len(idx), batch):
+            model.net(model.to_tensor(inputs[idx[start : start + batch]]))
+    for m, momentum in zip(norms, momenta):
+        m.momentum = momentum
+    model.net.eval()
+
+
+def _accuracy(
+    model: Model, inputs: np.ndarray, y: np.ndarray, idx: np.ndarray, batch: int
+) -> float:
+    if not len(idx):
+        return float("nan")
+    return float(np.mean(model.predict(inputs[idx], batch=batch).label == y[idx]))
+
+
+def _seeded_model(name: str, config: ModelConfig | None, cfg: TrainConfig) -> Model:
+    torch.manual_seed(cfg.seed)
+    return create_model(name, config or default_config(name))
+
+
+def train_light_model(
+    images: np.ndarray,
+    labels: np.ndarray,
+    cfg: TrainConfig | None = None,
+    progress: Progress | None = None,
+    *,
+    name: str = "tl_evidential",
+    config: ModelConfig | None = None,
+    groups: np.ndarray | None = None,
+) -> tuple[LightModel, TrainReport]:
+    """Train a traffic-light model on uint8 BGR images (n, h, w, 3); labels 1/True = red.
+
+    Images are resized once to the model's input size, so any camera resolution works.
+    """
+    cfg = cfg or TrainConfig()
+    previous = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        model = _seeded_model(name, config, cfg)
+        if not isinstance(model, LightModel):
+            raise ModelError(f"model {name!r} is not a traffic-light model")
+        if images.ndim != 4 or images.dtype != np.uint8:
+            raise ModelError(f"model {name}: expected uint8 images (n, h, w, 3)")
+        small = resize_images(images, model.config.input_height, model.config.input_width)
+        report = _fit(model, small, np.asarray(labels).astype(np.int64), cfg, progress, groups)
+    finally:
+        torch.set_num_threads(previous)
+    return model, report
+
+
+def train_behaviour_model(
+    rasters: np.ndarray,
+    labels: np.ndarray,
+    cfg: TrainConfig | None = None,
+    progress: Progress | None = None,
+    *,
+    name: str = "behaviour_resnext",
+    config: ModelConfig | None = None,
+    groups: np.ndarray | None = None,
+) -> tuple[BehaviourModel, TrainReport]:
+    """Train a behaviour model on rasters (n, C, H, W); labels are names or indices."""
+    cfg = cfg or TrainConfig()
+    previous = torch.get_num_threads()
+    torch.set_num_threads(cfg.threads)
+    try:
+        model = _seeded_model(name, config, cfg)
+        if not isinstance(model, BehaviourModel):
+            raise ModelError(f"model {name!r} is not a behaviour model")
+        report = _fit(model, rasters, labels, cfg, progress, groups)
+    finally:
+        torch.set_num_threads(previous)
+    return model, report
