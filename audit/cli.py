@@ -54,8 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
             "  audit sample_bags/town_grid_100.bag\n"
             "  audit logs/*.mcap --out nightly/ --rules traffic_light\n"
             "  audit eval sample_bags/town_grid_100.bag\n"
-            "  audit simulate --scenario obstacle --out deer.bag --obstacle animal\n\n"
-            + EXIT_CODES
+            "  audit simulate --scenario obstacle --out deer.bag --obstacle animal\n\n" + EXIT_CODES
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -282,9 +282,7 @@ def _summary(
             "warnings": list(tables.warnings),
             "run_time_s": round(sum(laps.values()), 3),
             "timings_s": dict(laps),
-            "reasoning_stats": {
-                k: v for k, v in dataclasses.asdict(stats).items() if _jsonable(v)
-            },
+            "reasoning_stats": {k: v for k, v in dataclasses.asdict(stats).items() if _jsonable(v)},
             "versions": _versions(),
         }
     )

@@ -104,7 +104,9 @@ def main() -> None:
 
     path, sim_s = ensure_log(args.duration, args.vehicles, args.seed)
     size_mb = path.stat().st_size / 1e6
-    print(f"log: {path.name}, {size_mb:.1f} MB" + (f", simulated in {sim_s:.1f} s" if sim_s else ""))
+    print(
+        f"log: {path.name}, {size_mb:.1f} MB" + (f", simulated in {sim_s:.1f} s" if sim_s else "")
+    )
 
     cfg = dataclasses.replace(AuditConfig(), workers=args.workers)
     t0 = time.perf_counter()
@@ -141,7 +143,9 @@ def main() -> None:
 
     der = reason(facts, packs, frames_per_kb=cfg.frames_per_kb, workers=args.workers)
     mine = {
-        (heads[v.rule_id], v.frame, v.source, sub, w) for v in der.violations() for sub, w in v.support
+        (heads[v.rule_id], v.frame, v.source, sub, w)
+        for v in der.violations()
+        for sub, w in v.support
     }
     print(
         f"clingo on the same {stats['facts']} facts: {c_s:.2f} s; pyDatalog reasoning wall "

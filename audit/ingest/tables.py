@@ -155,8 +155,9 @@ class CameraFrames:
 
         for start in range(0, len(self.payloads), batch):
             stop = start + batch
-            yield self.frames[start:stop], decode_images(
-                self.payloads[start:stop], self.encoding, self.width, self.height
+            yield (
+                self.frames[start:stop],
+                decode_images(self.payloads[start:stop], self.encoding, self.width, self.height),
             )
 
 
