@@ -438,3 +438,151 @@ def write_eval(out_dir: str | Path, table: pd.DataFrame) -> list[Path]:
     except OSError as err:
         raise EvaluationError(f"{out}: cannot write the evaluation ({err})") from err
     return paths
+
+
+# --- frame level: the paper's Tables 1 and 3 ----------------------------------------------
+
+LIGHT_FRAME_COLUMNS = (
+    "bag",
+    "invoke",
+    "system",
+    "frames",
+    "accuracy",
+    "precision",
+    "recall",
+    "f1",
+    "frames_reasoned",
+    "share_reasoned",
+)
+
+
+def light_frame_rows(
+    bag: str,
+    invoke: str,
+    truth: pd.Series,
+    offline: pd.Series,
+    verdicts: Sequence[FrameVerdict],
+    source: str,
+    frames_reasoned: int,
+) -> list[dict[str, object]]:
+    """Red-light detection per frame for the baseline model, the logic alone and the hybrid.
+
+    Baseline and hybrid are scored on every frame of the bag ("none": no light governs, which
+    counts as not red); the logic only on the frames where it infers a state (the paper's
+    "frames in which the logic applies"). The hybrid is the model's claim, corrected where the
+    rules found it inconsistent.
+    """
+    hybrid = offline.copy()
+    corrected = verdict_series(verdicts, source, "corrected")
+    hybrid.loc[corrected.index] = corrected
+    inferred = verdict_series(verdicts, source, "inferred")
+    inferred = inferred[inferred != ""]
+    n = len(truth)
+    rows = []
+    for system, predicted, frames in (
+        ("baseline", offline, None),
+        ("logic", inferred, list(inferred.index)),
+        ("hybrid", hybrid, None),
+    ):
+        s = score_frames(truth, predicted, frames=frames)
+        rows.append(
+            {
+                "bag": bag,
+                "invoke": invoke,
+                "system": system,
+                "frames": s.frames,
+                "accuracy": s.accuracy,
+                "precision": s.precision,
+                "recall": s.recall,
+                "f1": s.f1,
+                "frames_reasoned": frames_reasoned,
+                "share_reasoned": frames_reasoned / n if n else math.nan,
+            }
+        )
+    return rows
+
+
+def uncertainty_split(
+    truth: pd.Series, offline: pd.Series, uncertainty: np.ndarray
+) -> tuple[float, float, int, int]:
+    """Mean uncertainty on the frames the model gets wrong and right (governed frames only)."""
+    u = np.asarray(uncertainty, dtype=np.float64)
+    seen = ~np.isnan(u) & (offline.to_numpy(dtype=str) != "none")
+    red_t = truth.to_numpy(dtype=str) == LightState.RED.value
+    red_p = offline.to_numpy(dtype=str) == LightState.RED.value
+    wrong = seen & (red_t != red_p)
+    right = seen & (red_t == red_p)
+
+    def mean(mask: np.ndarray) -> float:
+        return float(u[mask].mean()) if mask.any() else math.nan
+
+    return mean(wrong), mean(right), int(wrong.sum()), int(right.sum())
+
+
+def _md_table(table: pd.DataFrame) -> list[str]:
+    cols = list(table.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
+    lines += [
+        "| " + " | ".join(_fmt(rec[c]) for c in cols) + " |" for rec in table.to_dict("records")
+    ]
+    return lines
+
+
+def f1_gain_retention(table: pd.DataFrame) -> pd.DataFrame:
+    """Per bag: F1 gain of the hybrid over the baseline in both modes, and the share kept."""
+    rows = []
+    for bag, group in table.groupby("bag", sort=False):
+        f1 = {(r["invoke"], r["system"]): r["f1"] for r in group.to_dict("records")}
+        base = f1.get(("always", "baseline"), math.nan)
+        always = f1.get(("always", "hybrid"), math.nan) - base
+        unc = f1.get(("uncertainty", "hybrid"), math.nan) - base
+        share = group[group["invoke"] == "uncertainty"]["share_reasoned"]
+        rows.append(
+            {
+                "bag": bag,
+                "f1_baseline": base,
+                "gain_always": always,
+                "gain_uncertainty": unc,
+                "gain_kept": unc / always if always and not math.isnan(always) else math.nan,
+                "share_reasoned_uncertainty": float(share.iloc[0]) if len(share) else math.nan,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+FRAME_EVAL_CSV = "eval_frames.csv"
+FRAME_EVAL_MD = "eval_frames.md"
+
+
+def write_frame_eval(
+    out_dir: str | Path, table: pd.DataFrame, uncertainty: pd.DataFrame
+) -> list[Path]:
+    """eval_frames.csv (the per-system table) and eval_frames.md (all three tables)."""
+    out = Path(out_dir)
+    gains = f1_gain_retention(table)
+    text = [
+        "# Red-light detection per frame: baseline model, logic, hybrid",
+        "",
+        "Baseline and hybrid are scored on every frame (no governing light counts as not red);",
+        "the logic only where it infers a state. `uncertainty`: the reasoning ran only on the",
+        "frames whose model uncertainty passed the threshold (share_reasoned of all frames).",
+        "",
+        *_md_table(table),
+        "",
+        "## F1 gain of the hybrid over the baseline",
+        "",
+        *_md_table(gains),
+        "",
+        "## Model uncertainty on frames it gets wrong and right",
+        "",
+        *_md_table(uncertainty),
+        "",
+    ]
+    paths = [out / FRAME_EVAL_CSV, out / FRAME_EVAL_MD]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(paths[0], table.to_csv(index=False, lineterminator="\n"))
+        _atomic_write(paths[1], "\n".join(text))
+    except OSError as err:
+        raise EvaluationError(f"{out}: cannot write the evaluation ({err})") from err
+    return paths

@@ -47,6 +47,20 @@ Progress = Callable[[str], None]
 
 
 @dataclass(frozen=True)
+class LightEvalData:
+    """Per frame of the bag (index = frame): what frame-level evaluation needs, nothing more.
+
+    `truth` and `offline` hold a light state, or "none" where no light governs the ego (the
+    truth) or the model made no claim; `uncertainty` is the model's, NaN where not governed.
+    """
+
+    truth: pd.Series | None
+    offline: pd.Series | None
+    uncertainty: np.ndarray | None
+    threshold: float | None
+
+
+@dataclass(frozen=True)
 class AuditResult:
     """What one bag's audit produced; `report` is what the writers turn into files."""
 
@@ -55,6 +69,7 @@ class AuditResult:
     timings_s: Mapping[str, float]
     frames_reasoned: int
     n_frames: int
+    light_eval: LightEvalData | None = None  # for `audit eval`: truth and offline claims
 
     @property
     def findings(self) -> list[Finding]:
@@ -131,6 +146,29 @@ def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) ->
         timings_s=dict(clock.laps),
         frames_reasoned=n_reasoned,
         n_frames=tables.n_frames,
+        light_eval=_light_eval_data(tables, cfg, uncertainty),
+    )
+
+
+def _per_frame_states(claims: pd.DataFrame | None, n: int) -> pd.Series | None:
+    if claims is None:
+        return None
+    out = pd.Series(np.full(n, "none", dtype=object), index=np.arange(n), dtype="string")
+    rows = claims[claims["has_light"]]
+    out.iloc[rows["frame"].to_numpy(np.int64)] = rows["state"].astype(str).to_numpy()
+    return out
+
+
+def _light_eval_data(
+    tables: LogTables, cfg: AuditConfig, uncertainty: np.ndarray | None
+) -> LightEvalData:
+    n = tables.n_frames
+    threshold = uncertainty_threshold(uncertainty, cfg) if uncertainty is not None else None
+    return LightEvalData(
+        truth=_per_frame_states(tables.truth_light, n),
+        offline=_per_frame_states(tables.light_claims.get(OFFLINE_LIGHT_SOURCE), n),
+        uncertainty=uncertainty,
+        threshold=threshold,
     )
 
 
@@ -173,6 +211,7 @@ def _add_offline_light_claims(
         unc[frames] = getattr(pred, key)
     gov = tables.governing
     has_light = gov["light_id"].to_numpy() != 0
+    unc[~has_light] = np.nan  # the model's task is the governing light: no light, no question
     seen = ~np.isnan(prob_red)
     rows = pd.DataFrame(
         {

@@ -313,6 +313,8 @@ def eval_cmd(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     progress = _Progress(len(args.logs), args.quiet)
     tables = []
+    frame_rows: list[dict[str, Any]] = []
+    unc_rows: list[dict[str, Any]] = []
     for i, log in enumerate(args.logs):
         manifest = read_manifest(_manifest_for(log, args.manifest, i))
         progress.start(log)
@@ -323,11 +325,65 @@ def eval_cmd(args: argparse.Namespace) -> int:
         )
         table.insert(0, "bag", result.report.bag)
         tables.append(table)
+        if cfg.perception.enabled:
+            rows, unc = _frame_eval(log, cfg, result, progress)
+            frame_rows += rows
+            unc_rows.append(unc)
     full = pd.concat(tables, ignore_index=True)
     full = pd.concat([full, total_rows(full)], ignore_index=True)
     write_eval(args.out, full)
     print(full.to_string(index=False))
+    if cfg.perception.enabled:
+        from audit.evaluate import f1_gain_retention, write_frame_eval
+
+        frames = pd.DataFrame(frame_rows)
+        unc_table = pd.DataFrame(unc_rows)
+        write_frame_eval(args.out, frames, unc_table)
+        print()
+        print(frames.to_string(index=False))
+        print()
+        print(f1_gain_retention(frames).to_string(index=False))
+        print()
+        print(unc_table.to_string(index=False))
     return 0
+
+
+def _frame_eval(
+    log: Path, cfg: AuditConfig, result: Any, progress: _Progress
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Frame-level red-light scores in both invocation modes (the paper's Tables 1 and 3)."""
+    from audit.evaluate import light_frame_rows, uncertainty_split
+    from audit.pipeline import OFFLINE_LIGHT_SOURCE, audit_bag
+
+    rows: list[dict[str, Any]] = []
+    data = result.light_eval
+    if data is None or data.truth is None or data.offline is None:
+        raise ConfigError(f"{log}: frame-level evaluation needs /ground_truth/traffic_light")
+    for mode in ("always", "uncertainty"):
+        run = result
+        if mode != cfg.invoke.mode:
+            other = dataclasses.replace(cfg, invoke=dataclasses.replace(cfg.invoke, mode=mode))
+            run = audit_bag(log, other, progress)
+        rows += light_frame_rows(
+            result.report.bag,
+            mode,
+            data.truth,
+            data.offline,
+            run.report.verdicts,
+            OFFLINE_LIGHT_SOURCE,
+            run.frames_reasoned,
+        )
+    wrong, right, n_wrong, n_right = uncertainty_split(data.truth, data.offline, data.uncertainty)
+    unc = {
+        "bag": result.report.bag,
+        "uncertainty": cfg.invoke.uncertainty,
+        "threshold": data.threshold,
+        "mean_when_wrong": wrong,
+        "mean_when_right": right,
+        "frames_wrong": n_wrong,
+        "frames_right": n_right,
+    }
+    return rows, unc
 
 
 @command("list-models", "List registered perception models.", lambda p: None)
