@@ -324,6 +324,36 @@ def _components(graph: Mapping[str, set[str]]) -> dict[str, int]:
     return result
 
 
+def strata(rules: Sequence[ParsedRule]) -> list[tuple[str, ...]]:
+    """Derived predicates in evaluation order: each stage reads only earlier stages and itself.
+
+    A stage is every strongly connected component at one depth of the dependency graph, so a
+    recursive component stays inside one stage and a stratified negation always points at an
+    earlier stage. The engine answers a stage completely, then serves it as plain facts to the
+    stages above (pyDatalog tables a negation with bound arguments once per binding, through
+    all the rules below it; a fact lookup is several times cheaper)."""
+    heads = {rule.head.pred for rule in rules}
+    graph: dict[str, set[str]] = {h: set() for h in heads}
+    for rule in rules:
+        graph[rule.head.pred].update(
+            b.pred for b in rule.body if isinstance(b, Atom) and b.pred in heads
+        )
+    component = _components(graph)
+    depth = dict.fromkeys(heads, 0)
+    for _round in range(len(heads) + 1):  # longest path in the condensation: at most |heads|
+        changed = False
+        for head in sorted(heads):
+            new = max(
+                (depth[d] + (component[d] != component[head]) for d in graph[head]), default=0
+            )
+            if new > depth[head]:
+                depth[head], changed = new, True
+        if not changed:
+            break
+    levels = sorted(set(depth.values()))
+    return [tuple(sorted(h for h in heads if depth[h] == level)) for level in levels]
+
+
 def lint_program(
     pack: str,
     where: str,

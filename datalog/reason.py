@@ -15,7 +15,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from datalog.engine import Row, WindowResult, check_engine, run_window
+from datalog.engine import Row, WindowResult, check_engine, collector_off, run_window
 from datalog.errors import RuleError
 from datalog.registry import RulePack
 from datalog.vocab import SIGNALS
@@ -120,19 +120,32 @@ def _queries(pack: RulePack) -> list[tuple[str, int]]:
     return queries
 
 
-def _run_task(task: tuple[str, dict[str, list[Row]], list[tuple[str, int]]]) -> WindowResult:
+Task = tuple[str, dict[str, list[Row]], list[tuple[str, int]]]
+
+# The tasks of the `reason` call in progress, for forked workers: they inherit this list with
+# the parent's memory and receive only an index, so no window's facts are pickled to them.
+_FORKED_TASKS: list[Task] = []
+
+
+def _run_task(task: Task) -> WindowResult:
     program, facts, queries = task
     return run_window(program, facts, queries)
 
 
-def _run_all(
-    tasks: list[tuple[str, dict[str, list[Row]], list[tuple[str, int]]]], workers: int
-) -> list[WindowResult]:
+def _run_forked(index: int) -> WindowResult:
+    return _run_task(_FORKED_TASKS[index])
+
+
+def _run_all(tasks: list[Task], workers: int) -> list[WindowResult]:
     if workers <= 1 or len(tasks) <= 1:
         return [_run_task(t) for t in tasks]
     ctx = multiprocessing.get_context("fork")
-    with ctx.Pool(min(workers, len(tasks))) as pool:
-        return pool.map(_run_task, tasks, chunksize=1)
+    _FORKED_TASKS[:] = tasks
+    try:
+        with ctx.Pool(min(workers, len(tasks))) as pool:
+            return pool.map(_run_forked, range(len(tasks)), chunksize=1)
+    finally:
+        _FORKED_TASKS.clear()
 
 
 def _pack_derivation(pack: RulePack, results: Sequence[WindowResult]) -> PackDerivation:
@@ -169,9 +182,16 @@ def reason(
 ) -> Derivations:
     """Run every pack over `facts` (predicate -> rows) in windows of `frames_per_kb` frames."""
     check_engine()
+    with collector_off():  # the parent's split and merge allocate a tuple per fact, no cycles
+        return _reason(facts, packs, frames_per_kb, workers)
+
+
+def _reason(
+    facts: Mapping[str, Sequence[Row]], packs: Sequence[RulePack], frames_per_kb: int, workers: int
+) -> Derivations:
     _check_facts(facts, packs)
     t0 = time.perf_counter()
-    tasks = []
+    tasks: list[Task] = []
     owners: list[tuple[RulePack, int]] = []
     for pack in packs:
         for first, window in split_windows(facts, pack.requires, frames_per_kb):

@@ -107,3 +107,78 @@ def test_window_size_never_changes_the_derivations(
     }
     packs = [load_pack("traffic_light")]
     assert reason(facts, packs, frames_per_kb=size).packs == reason(facts, packs).packs
+
+
+def _unstaged(program: str, facts: Facts, query: tuple[str, int]) -> list[tuple[object, ...]]:
+    """The reference: the whole program and every fact asserted into one pyDatalog base."""
+    from pyDatalog import Logic, pyDatalog, pyParser
+
+    Logic()
+    try:
+        pyParser.load(program, newglobals={})
+        for name, rows in facts.items():
+            for row in rows:
+                pyDatalog.assert_fact(name, *row)
+        answer = pyDatalog.ask(f"{query[0]}({', '.join(f'X{i}' for i in range(query[1]))})")
+        return sorted(set(answer.answers)) if answer else []
+    finally:
+        Logic()
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    lead=st.dictionaries(st.integers(0, 29), st.integers(-900, 900), max_size=30),
+    waiting=st.sets(st.integers(0, 29), max_size=30),
+    proceeding=st.dictionaries(st.integers(0, 29), st.integers(0, 1200), max_size=30),
+    claims=st.lists(st.tuples(st.integers(0, 29), st.sampled_from(["red", "green"])), max_size=30),
+    moving=st.sets(st.integers(0, 29), max_size=5),
+)
+def test_staged_evaluation_answers_like_one_unstaged_base(
+    lead: dict[int, int],
+    waiting: set[int],
+    proceeding: dict[int, int],
+    claims: list[tuple[int, str]],
+    moving: set[int],
+) -> None:
+    pack = load_pack("traffic_light")
+    facts: Facts = {
+        "governed": [(f, 1, 100) for f in range(30)],
+        "lead_stopped": [(f, 7, d) for f, d in lead.items()],
+        "lead_proceeds": [(f, 8, 500) for f in proceeding if f % 3 == 0],
+        "ego_waiting": [(f, 100) for f in waiting],
+        "ego_proceeds": [(f, 100, s) for f, s in proceeding.items()],
+        "claim_light": [(f, LABELS, s) for f, s in claims],
+        "cross_moving": [(f, 9, 300) for f in moving],
+    }
+    queries = [("green_contradicted", 4), ("red_contradicted", 4), ("inferred_light", 2)]
+    staged = run_window(pack.program, facts, queries).answers
+    for query in queries:
+        assert staged[query[0]] == _unstaged(pack.program, facts, query)
+
+
+def test_facts_of_a_derived_predicate_join_its_rules() -> None:
+    facts: Facts = {"a": [(1, 7), (2, 8)], "b": [(1,)], "p": [(5, 5)]}
+    assert run_window(PROGRAM, facts, [("p", 2)]).answers["p"] == [(2, 8), (5, 5)]
+    assert run_window(PROGRAM, {"a": [(1, 7)]}, [("p", 2)]).answers["p"] == [(1, 7)]
+
+
+def test_engine_resolvers_are_restored_after_a_window() -> None:
+    from pyDatalog import pyEngine
+
+    before = dict(pyEngine.Python_resolvers)
+    run_window(PROGRAM, {"a": [(1, 7)], "c": [(1, 20)]}, [("p", 2)])
+    assert pyEngine.Python_resolvers == before
+
+
+def test_windows_in_threads_do_not_share_resolvers() -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    def window(first: int) -> list[tuple[int | str, ...]]:
+        frames = range(first, first + 3000)
+        facts: Facts = {"a": [(f, f) for f in frames], "c": [(f, 20) for f in frames[::2]]}
+        return run_window(PROGRAM, facts, [("p", 2)]).answers["p"]
+
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(window, [0, 10_000, 20_000, 30_000]))
+    for first, rows in zip([0, 10_000, 20_000, 30_000], results, strict=True):
+        assert rows == [(f, f) for f in range(first + 1, first + 3000, 2)]

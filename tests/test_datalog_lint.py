@@ -154,3 +154,32 @@ def test_registry_rejects_duplicates(tmp_path: Path) -> None:
     with pytest.raises(RuleError, match="already registered"):
         register_pack_folder(folder)
     assert "traffic_light" in list_packs()
+
+
+def test_strata_put_every_predicate_above_what_it_reads() -> None:
+    from datalog.lint import parse_program, strata
+
+    text = (
+        "top(F) <= mid(F) & ~low(F)\n"
+        "mid(F) <= a(F)\n"
+        "low(F) <= b(F)\n"
+        "reach(X, Y) <= edge(X, Y)\n"
+        "reach(X, Y) <= edge(X, Z) & reach(Z, Y)\n"
+        "far(X) <= reach(X, Y) & ~near(X)\n"
+        "near(X) <= edge(X, Y) & hop(Y)\n"
+        "hop(Y) <= mid(Y)\n"
+    )
+    stages = strata(parse_program("p", "p.dl", text))
+    level = {pred: i for i, stage in enumerate(stages) for pred in stage}
+    assert set(level) == {"top", "mid", "low", "reach", "far", "near", "hop"}
+    assert level["mid"] == level["low"] == level["reach"] == 0
+    assert level["top"] > level["mid"] and level["hop"] > level["mid"]
+    assert level["near"] > level["hop"] and level["far"] > max(level["near"], level["reach"])
+
+
+def test_strata_keep_a_recursive_component_in_one_stage() -> None:
+    from datalog.lint import parse_program, strata
+
+    text = "p(X) <= a(X)\np(X) <= q(X)\nq(X) <= p(X) & b(X)\nr(X) <= q(X) & ~a(X)\n"
+    stages = strata(parse_program("p", "p.dl", text))
+    assert stages == [("p", "q"), ("r",)]
