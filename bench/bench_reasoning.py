@@ -90,37 +90,18 @@ def synthetic_facts(n_frames: int, seed: int = 7) -> Facts:
     return facts
 
 
-# The same rules in ASP, default parameters substituted (kept beside the .dl by hand).
-ASP_RULES = """
-ab_queue(F,V) :- lead_stopped(F,V,D), D > 300.
-ab_queue(F,V) :- lead_stopped(F,V,D), D < -500.
-ab_queue(F,V) :- lead_stopped(F,V,D), blocker_ahead(F,O,B).
-red(F,"red_queue",V) :- governed(F,L,G), ego_waiting(F,E), lead_stopped(F,V,D), not ab_queue(F,V).
-ab_cross(F,C) :- ego_in_cluster(F,C).
-red(F,"red_cross_flow",C) :- governed(F,L,G), ego_waiting(F,E), cross_flow(F,C,M), M >= 2,
-                             not ab_cross(F,C).
-has_lead(F) :- lead_stopped(F,V,D).
-has_lead(F) :- lead_proceeds(F,V,P).
-ab_green(F) :- cross_moving(F,V,S).
-green(F,"green_with_lead",V) :- governed(F,L,G), ego_proceeds(F,E,S), S >= 200,
-                                lead_proceeds(F,V,P), not ab_green(F).
-green(F,"green_free",L) :- governed(F,L,G), ego_proceeds(F,E,S), S >= 200, not has_lead(F),
-                           not ab_green(F).
-red_at(F) :- red(F,Sub,W).
-green_at(F) :- green(F,Sub,W).
-inferred_light(F,"red") :- red_at(F), not green_at(F).
-inferred_light(F,"green") :- green_at(F), not red_at(F).
-green_contradicted(F,S,Sub,W) :- red(F,Sub,W), claim_light(F,S,"green"), not green_at(F).
-red_contradicted(F,S,Sub,W) :- green(F,Sub,W), claim_light(F,S,"red"), not red_at(F).
-ab_junction(C) :- cluster_junction_dist(C,D), D < 3000.
-ab_merge(C) :- merge_ahead(C,D), D <= 10000.
-ab_ego(F,C) :- ego_in_cluster(F,C).
-ab_claimed(F,S,C) :- claimed_object_ahead(F,S,C,O).
-missed_obstacle(F,S,"lane_change_cluster",C) :- object_source(S), lane_change_cluster(F,C,B,M),
-    M >= 2, not ab_junction(C), not ab_merge(C), not ab_ego(F,C), not ab_claimed(F,S,C).
-#show green_contradicted/4. #show red_contradicted/4. #show missed_obstacle/4.
-#show inferred_light/2.
-"""
+# The same rules in ASP: translated from the packs' own text (bench/asp.py), so the two
+# engines cannot drift apart.
+SHOW = (
+    "#show green_contradicted/4. #show red_contradicted/4. #show missed_obstacle/4.\n"
+    "#show inferred_light/2.\n"
+)
+
+
+def asp_rules() -> str:
+    from asp import to_asp
+
+    return "".join(to_asp(load_pack(name).program) for name in ("traffic_light", "obstacle"))
 
 
 def _asp_term(value: int | str) -> str:
@@ -137,7 +118,7 @@ def clingo_run(
         for row in rows
     ]
     ctl = clingo.Control(["--warn=none"])
-    ctl.add("base", [], "\n".join(lines) + ASP_RULES)
+    ctl.add("base", [], "\n".join(lines) + "\n" + asp_rules() + SHOW)
     ctl.ground([("base", [])])
     found: set[tuple[object, ...]] = set()
 

@@ -55,10 +55,10 @@ def test_blocker_ahead_is_an_exception_on_its_frames_only(pack: RulePack) -> Non
 
 
 def cross_scene(members: int = 5) -> Facts:
-    """The ego waits (no lead) while cross cluster 4 flows through the junction."""
+    """The ego waits 15 m back (no lead seen) while cross cluster 4 flows through the junction."""
     return {
-        "governed": [(f, 5, 300) for f in frames(30, 39)],
-        "ego_waiting": [(f, 300) for f in frames(30, 39)],
+        "governed": [(f, 5, 1500) for f in frames(30, 39)],
+        "ego_waiting": [(f, 1500) for f in frames(30, 39)],
         "cross_flow": [(f, 4, members) for f in frames(30, 39)],
         "claim_light": [(f, LABELS, "green") for f in frames(30, 39)],
     }
@@ -131,3 +131,44 @@ def test_normal_driving_gives_no_violations(pack: RulePack) -> None:
     result = reason(facts, [pack])
     assert result.violations() == []
     assert len(result.inferred_light()) == 140
+
+
+def first_in_line_scene(dist_cm: int = 350, claim: str = "green") -> Facts:
+    """The ego stands 3.5 m before an empty stop line."""
+    return {
+        "governed": [(f, 5, dist_cm) for f in frames(50, 59)],
+        "ego_waiting": [(f, dist_cm) for f in frames(50, 59)],
+        "claim_light": [(f, LABELS, claim) for f in frames(50, 59)],
+    }
+
+
+def test_ego_first_at_an_empty_stop_line_infers_red(pack: RulePack) -> None:
+    result = reason(first_in_line_scene(), [pack])
+    assert {v.frame for v in result.violations()} == set(frames(50, 59))
+    assert {s for v in result.violations() for s in v.support} == {("red_first_in_line", 5)}
+
+
+def test_first_in_line_needs_the_ego_close_to_the_line(pack: RulePack) -> None:
+    assert fired(pack, first_in_line_scene(dist_cm=2500)) == {}
+
+
+def test_a_vehicle_ahead_means_the_ego_is_not_first(pack: RulePack) -> None:
+    facts = merge(first_in_line_scene(), {"lead_proceeds": [(f, 8, 500) for f in frames(50, 59)]})
+    assert fired(pack, facts) == {}
+
+
+def test_blocker_explains_waiting_first_in_line(pack: RulePack) -> None:
+    facts = merge(first_in_line_scene(), {"blocker_ahead": [(f, 99, 150) for f in frames(50, 54)]})
+    assert fired(pack, facts) == {GREEN: set(frames(55, 59))}
+
+
+def test_claim_about_to_turn_is_an_exception(pack: RulePack) -> None:
+    """The light turns green as the ego rolls up: the last red frames are not contradicted."""
+    facts = merge(
+        green_scene(10, 19, claim="red"),
+        {"claim_light_soon": [(f, LABELS, "green") for f in frames(15, 19)]},
+    )
+    assert fired(pack, facts) == {RED: set(frames(10, 14))}
+    # a change to another state (yellow) is no excuse
+    facts["claim_light_soon"] = [(f, LABELS, "yellow") for f in frames(15, 19)]
+    assert fired(pack, facts) == {RED: set(frames(10, 19))}
