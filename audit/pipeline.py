@@ -111,7 +111,7 @@ def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) ->
     frames = _frames_to_reason(tables, cfg, uncertainty)
 
     say("events and clusters")
-    events = build_events(tables, cfg.signals)
+    events = _events(tables, cfg)
     clusters = build_clusters(events, tables, cfg.clusters)
     clock.lap("clustering")
 
@@ -230,6 +230,21 @@ def _add_offline_light_claims(
     return replace(tables, light_claims=claims), unc
 
 
+def _events(tables: LogTables, cfg: AuditConfig) -> pd.DataFrame:
+    """Behaviour events from the trajectories (default) or from the behaviour model."""
+    if cfg.perception.behaviour_source != "model":
+        return build_events(tables, cfg.signals)
+    from audit.signals.model_events import model_events
+    from perception import load_behaviour_model
+    from perception.errors import ModelError
+
+    try:
+        model = load_behaviour_model(cfg.perception.behaviour_model)
+    except ModelError as err:
+        raise ConfigError(str(err)) from err
+    return model_events(tables, cfg, model)
+
+
 def uncertainty_threshold(uncertainty: np.ndarray, cfg: AuditConfig) -> float:
     """The static threshold, or a fraction of the mean uncertainty over the bag (the paper)."""
     if cfg.invoke.threshold == "static":
@@ -276,6 +291,11 @@ def _coverage(tables: LogTables) -> dict[str, Any]:
             "unmatched": cov.unmatched,
             "error": cov.error,
         }
+    # the front camera is one role in two forms: either serves it
+    pair = (Role.CAMERA.value, Role.CAMERA_COMPRESSED.value)
+    for mine, other in (pair, pair[::-1]):
+        if mine in out and other in out and not out[mine]["usable"] and out[other]["usable"]:
+            out[mine]["served_by"] = other
     return out
 
 

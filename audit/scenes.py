@@ -63,6 +63,25 @@ def _region(finding: Finding) -> np.ndarray | None:
     return None
 
 
+def _stop_line(
+    tables: LogTables, frame: int, half_width_m: float = 3.5
+) -> tuple[tuple[float, float], tuple[float, float]] | None:
+    """The governing light's stop line at `frame`: across the ego heading, stop_dist_m ahead."""
+    gov = tables.governing
+    row = gov[gov["frame"] == frame]
+    if row.empty or int(row["light_id"].iloc[0]) == 0:
+        return None
+    dist = float(row["stop_dist_m"].iloc[0])
+    if not np.isfinite(dist):
+        return None
+    ego = tables.ego.iloc[frame]
+    yaw = float(ego["yaw_rad"])
+    cx = float(ego["x_m"]) + dist * np.cos(yaw)
+    cy = float(ego["y_m"]) + dist * np.sin(yaw)
+    nx, ny = -np.sin(yaw) * half_width_m, np.cos(yaw) * half_width_m
+    return ((cx - nx, cy - ny), (cx + nx, cy + ny))
+
+
 def scene_at(tables: LogTables, finding: Finding, view_half_m: float = 50.0) -> Scene:
     frame = int(finding.first_frame)
     ego = tables.ego.iloc[min(frame, len(tables.ego) - 1)]
@@ -91,6 +110,7 @@ def scene_at(tables: LogTables, finding: Finding, view_half_m: float = 50.0) -> 
         and np.min(np.hypot(np.asarray(p)[:, 0] - ex, np.asarray(p)[:, 1] - ey)) < view_half_m * 2
     )
     return Scene(
+        stop_line=_stop_line(tables, frame),
         frame=frame,
         stamp_ns=int(ego["stamp_ns"]),
         ego_x_m=ex,

@@ -99,11 +99,14 @@ def _coverage_section(summary: Mapping[str, object]) -> list[str]:
         usable = bool(info.get("usable", info.get("present", False)))
         topic = info.get("topic", "")
         note = str(info.get("error", "")) or ("" if info.get("present", usable) else "not in log")
+        served_by = str(info.get("served_by", ""))
+        if served_by:
+            note = f"{note}; served by {served_by}" if note else f"served by {served_by}"
         lines.append(
             f"| {_cell(role)} | {_cell(topic)} | {'yes' if usable else 'no'} "
             f"| {info.get('messages', '')} | {info.get('matched_frames', '')} | {_cell(note)} |"
         )
-        if not usable:
+        if not usable and not served_by:
             missing[_role_group(str(role), info)].append(
                 f"{role} ({topic}{': ' + note if note else ''})"
             )

@@ -1,4 +1,4 @@
-"""`simulate(cfg)`: network -> SUMO run -> injected label errors -> bag(s) + manifest."""
+"""`simulate(cfg)`: network -> SUMO run -> injected label errors -> bag(s) + manifest + truth."""
 
 from __future__ import annotations
 
@@ -28,6 +28,7 @@ from audit.sim.config import SimConfig, manifest_path
 from audit.sim.inject import Labels, inject, write_manifest
 from audit.sim.network import Junction, build_network, read_junctions
 from audit.sim.render import Renderer
+from audit.sim.truth import behaviours_path, truth_events, write_behaviours
 from audit.sim.world import EGO_ID, UNKNOWN, Frame, SimObject, Trace, run_world
 
 Progress = Callable[[str], None]
@@ -50,7 +51,7 @@ TOPICS: tuple[tuple[Role, Kind, bool], ...] = (
 
 
 def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
-    """Run one scenario and write its bag(s) and manifest; returns the paths written."""
+    """Run one scenario; write its bag(s), manifest and behaviour truth; returns the paths."""
     cfg = cfg.validated()
     say = progress or (lambda _msg: None)
     targets = cfg.out_paths()
@@ -68,6 +69,7 @@ def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
         _write_bag(path, cfg, trace, labels, junctions, images)
         written.append(path)
     written.append(write_manifest(manifest_path(targets[0]), trace, labels))
+    written.append(write_behaviours(behaviours_path(targets[0]), truth_events(trace)))
     say(f"done: {len(trace.frames)} frames, {len(labels.injections)} injected errors")
     return written
 

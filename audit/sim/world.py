@@ -128,6 +128,7 @@ class Frame:
     stop_dist_m: float  # front bumper to the governing stop line; NaN without a light
     view_light: tuple[int, int, float] | None  # next light ahead (id, state, dist) for the camera
     light_states: tuple[tuple[int, int], ...]  # every light's state
+    ego_lane: int = 0  # SUMO lane index of the ego (0 rightmost), for behaviour ground truth
 
 
 @dataclass(frozen=True)
@@ -149,6 +150,8 @@ class Trace:
     # (frame, sumo id, from lane, to lane) of vehicles on the obstacle's edge upstream of it
     lane_changes: list[tuple[int, str, int, int]] = field(default_factory=list)
     ego_type: str = "vehicle.sumo.passenger"
+    # internal (junction) lane id -> SUMO link direction ('s', 'l', 'L', 'r', 'R', 't', ...)
+    link_directions: dict[str, str] = field(default_factory=dict)
 
 
 def _libsumo() -> Any:
@@ -181,6 +184,7 @@ class _World:
         self.light_of_link: dict[tuple[str, int], LightGroup] = {}
         self.lane_changes: list[tuple[int, str, int, int]] = []
         self._last_lane: dict[str, tuple[str, int]] = {}
+        self.link_directions: dict[str, str] = {}
 
     # ---- setup ----
     def start(self) -> None:
@@ -211,6 +215,7 @@ class _World:
         self.edge_len = {e: self.ts.lane.getLength(f"{e}_0") for e in self.edges}
         self._define_types()
         self._build_lights()
+        self.link_directions = self._link_directions()
 
     def _define_types(self) -> None:
         vt = self.ts.vehicletype
@@ -250,6 +255,32 @@ class _World:
             self.lights.append(group)
             for index, _in, _out in links:
                 self.light_of_link[(tls, index)] = group
+
+    def _link_directions(self) -> dict[str, str]:
+        """Every internal lane -> the direction of the link it belongs to (read-only calls).
+
+        A link's first internal lane is its `via`; a left turn waiting inside the junction
+        continues on a second internal lane, which inherits the direction.
+        """
+        out: dict[str, str] = {}
+        todo: list[tuple[str, str]] = []
+        for lane in self.ts.lane.getIDList():
+            if lane.startswith(":"):
+                continue
+            for link in self.ts.lane.getLinks(lane):
+                via, direction = str(link[4]), str(link[6])
+                if via:
+                    todo.append((via, direction))
+        while todo:
+            lane, direction = todo.pop()
+            if lane in out:
+                continue
+            out[lane] = direction
+            for link in self.ts.lane.getLinks(lane):
+                for nxt in (str(link[0]), str(link[4])):
+                    if nxt.startswith(":") and nxt not in out:
+                        todo.append((nxt, direction))
+        return out
 
     def _light_group(
         self, light_id: int, tls: str, edge: str, links: list[tuple[int, str, str]]
@@ -562,6 +593,7 @@ class _World:
                     stop_dist_m=dist,
                     view_light=view,
                     light_states=self._light_states(),
+                    ego_lane=v.getLaneIndex("ego"),
                 )
             )
             if self.progress and k % 100 == 0:
@@ -589,7 +621,13 @@ def run_world(cfg: SimConfig, net: Path, progress: Callable[[str], None] | None 
         world.close()
     if len(frames) < 10:
         raise SimulationError(f"{net}: the ego drove only {len(frames)} frames")
-    return Trace(frames, world.lights, world.obstacle, world.lane_changes)
+    return Trace(
+        frames,
+        world.lights,
+        world.obstacle,
+        world.lane_changes,
+        link_directions=world.link_directions,
+    )
 
 
 def _wrap(a: float) -> float:
