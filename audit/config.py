@@ -68,6 +68,9 @@ class SignalConfig:
     blocker_past_line_m: float = 6.0  # blockers up to this far past the stop line (crosswalk)
     track_gap_s: float = 0.5  # a track missing longer than this starts a new segment
     claim_settle_s: float = 0.5  # claim_light_soon: the claim changes within this time
+    obstacle_hold_s: float = (
+        10.0  # a lane-change cluster stays active this long after its last event
+    )
 
 
 @dataclass(frozen=True)

@@ -181,6 +181,12 @@ SIGNALS: dict[str, Predicate] = {
             "within the settle time after F, the claim of source S changes to State (the "
             "light is turning: behaviour may already follow the new state)",
         ),
+        Predicate(
+            "region_observed",
+            ("F", "C"),
+            "the far end of the region ahead of lane-change cluster C lies within the ego's "
+            "object range at F: a claim stream could have seen an obstacle there",
+        ),
     )
 }
 

@@ -75,6 +75,7 @@ def test_obstacle_finding_names_the_cluster() -> None:
         "object_source": [("/perception/objects",)],
         "lane_change_cluster": [(f, 7, "change_lane_left", 4) for f in frames(50, 59)],
         "cluster_junction_dist": [(7, 8000)],
+        "region_observed": [(f, 7) for f in frames(50, 59)],
     }
     (finding,) = findings_of(facts)
     assert finding.rule_id == "obstacle.missed_obstacle"

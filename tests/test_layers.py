@@ -49,8 +49,10 @@ def test_imports_point_down(path: Path) -> None:
     assert not bad, f"{rel} imports {sorted(bad)}; {floor}/ may import only {ALLOWED[floor]}"
     if floor == "reports":
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(
-                "datalog"
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.module
+                and node.module.startswith("datalog")
             ):
                 assert node.module in ("datalog.findings", "datalog.vocab"), (
                     f"{rel}: reports/ imports only the findings types of datalog"

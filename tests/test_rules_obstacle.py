@@ -22,6 +22,7 @@ def swerve_scene(members: int = 4) -> Facts:
         "object_source": [(DETECTIONS,), (LABELS,)],
         "lane_change_cluster": [(f, 7, "change_lane_left", members) for f in frames(50, 59)],
         "cluster_junction_dist": [(7, 8000)],
+        "region_observed": [(f, 7) for f in frames(50, 59)],
     }
 
 
@@ -74,3 +75,9 @@ def test_no_lane_changes_gives_no_findings(pack: RulePack) -> None:
     facts = swerve_scene()
     facts["lane_change_cluster"] = []
     assert fired(pack, facts) == set()
+
+
+def test_a_region_beyond_the_sensor_range_is_an_exception(pack: RulePack) -> None:
+    facts = swerve_scene()
+    facts["region_observed"] = [(f, 7) for f in frames(56, 59)]  # the ego comes in range late
+    assert fired(pack, facts) == {(s, f) for s in (DETECTIONS, LABELS) for f in frames(56, 59)}

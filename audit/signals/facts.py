@@ -25,6 +25,13 @@ Choices the predicate docs leave open, fixed here:
 - `merge_ahead` is never emitted: lane ends are not in the log contract, and estimating them
   from traffic is not done yet.
 - `ego_in_cluster` covers every cluster behaviour but LANE_FOLLOW.
+- Lane-change clusters (`lane_change_cluster`, their `claimed_object_ahead`,
+  `region_observed` and `ego_in_cluster`) stay active `obstacle_hold_s` after their last
+  event: whatever the traffic avoided is still there after the last car swerved, and the ego
+  often comes within sensor range of it only then.
+- `region_observed`: the far end of the region ahead (`region_ahead_m` past the cluster's
+  box) lies within `object_range_m` of the ego; before that no claim stream could be
+  expected to hold the obstacle.
 - Cluster facts without a frame (`cluster_junction_dist`) are emitted for every cluster
   whatever `frames` says.
 """
@@ -128,14 +135,16 @@ def build_facts(
     facts["blocker_ahead"] = _blockers(near, ego, sc)
     facts["cross_moving"] = _cross_moving(near, ego, tables, sc)
     facts["cross_flow"] = _cross_flow(clusters, ego, sc, selected)
-    facts["lane_change_cluster"] = _lane_change_clusters(clusters, selected)
+    hold = frames_for(sc.obstacle_hold_s, period_s)
+    facts["lane_change_cluster"] = _lane_change_clusters(clusters, selected, hold)
     facts["cluster_junction_dist"] = [
         (int(c), _cm(d))
         for c, d in zip(clusters["cluster_id"], clusters["junction_dist_m"])
         if np.isfinite(d)
     ]
-    facts["claimed_object_ahead"] = _claimed_objects_ahead(tables, clusters, sc, selected)
-    facts["ego_in_cluster"] = _ego_in_cluster(clusters, selected)
+    facts["claimed_object_ahead"] = _claimed_objects_ahead(tables, clusters, sc, selected, hold)
+    facts["region_observed"] = _regions_observed(ego, clusters, sc, selected, hold)
+    facts["ego_in_cluster"] = _ego_in_cluster(clusters, selected, hold)
     return facts
 
 
@@ -410,26 +419,35 @@ def _cross_flow(
     return out
 
 
-def _lane_change_clusters(clusters: pd.DataFrame, selected: np.ndarray) -> list[Row]:
+def _held_frames(cluster: pd.Series, selected: np.ndarray, hold: int) -> np.ndarray:
+    """A lane-change cluster's frames, held `hold` frames past its last event: whatever the
+    traffic avoided is still there after the last car has swerved."""
+    held = cluster.copy()
+    held["last_frame"] = int(cluster["last_frame"]) + hold
+    return _cluster_frames(held, selected)
+
+
+def _lane_change_clusters(clusters: pd.DataFrame, selected: np.ndarray, hold: int) -> list[Row]:
     out: list[Row] = []
     for _, cluster in clusters[clusters["behaviour"].isin(LANE_CHANGES)].iterrows():
         c, b, m = int(cluster["cluster_id"]), str(cluster["behaviour"]), int(cluster["members"])
-        out += [(int(f), c, b, m) for f in _cluster_frames(cluster, selected)]
+        out += [(int(f), c, b, m) for f in _held_frames(cluster, selected, hold)]
     return out
 
 
-def _ego_in_cluster(clusters: pd.DataFrame, selected: np.ndarray) -> list[Row]:
+def _ego_in_cluster(clusters: pd.DataFrame, selected: np.ndarray, hold: int) -> list[Row]:
     out: list[Row] = []
     # lane-follow clusters chain along every road the ego drives and mean nothing to a rule
     mine = clusters["ego_member"] & (clusters["behaviour"] != Behaviour.LANE_FOLLOW.value)
     for _, cluster in clusters[mine].iterrows():
         c = int(cluster["cluster_id"])
-        out += [(int(f), c) for f in _cluster_frames(cluster, selected)]
+        held = hold if cluster["behaviour"] in LANE_CHANGES else 0
+        out += [(int(f), c) for f in _held_frames(cluster, selected, held)]
     return out
 
 
 def _claimed_objects_ahead(
-    tables: LogTables, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray
+    tables: LogTables, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray, hold: int
 ) -> list[Row]:
     out: list[Row] = []
     lane_changes = clusters[clusters["behaviour"].isin(LANE_CHANGES)]
@@ -441,7 +459,38 @@ def _claimed_objects_ahead(
             | claims["classification"].isin(BLOCKER_CLASSES)
         ]
         for _, cluster in lane_changes.iterrows():
-            out += _objects_in_region(obstacle, cluster, sc, selected, str(source))
+            held = cluster.copy()
+            held["last_frame"] = int(cluster["last_frame"]) + hold
+            out += _objects_in_region(obstacle, held, sc, selected, str(source))
+    return out
+
+
+def _region_far_end(cluster: pd.Series, sc: SignalConfig) -> tuple[float, float]:
+    """Map point at the far end of the region ahead of a cluster, on its centre line."""
+    heading = float(cluster["heading_rad"])
+    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
+    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
+    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
+    a, b = float(along.max()) + sc.region_ahead_m, float(lat.mean())
+    return (
+        a * np.cos(heading) - b * np.sin(heading),
+        a * np.sin(heading) + b * np.cos(heading),
+    )
+
+
+def _regions_observed(
+    ego: _Ego, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray, hold: int
+) -> list[Row]:
+    """(F, C): the far end of C's region ahead is within the ego's object range at F."""
+    out: list[Row] = []
+    for _, cluster in clusters[clusters["behaviour"].isin(LANE_CHANGES)].iterrows():
+        f = _held_frames(cluster, selected, hold)
+        if len(f) == 0:
+            continue
+        fx, fy = _region_far_end(cluster, sc)
+        seen = np.hypot(ego.x_m[f] - fx, ego.y_m[f] - fy) <= sc.object_range_m
+        c = int(cluster["cluster_id"])
+        out += [(int(x), c) for x in np.asarray(f)[seen]]
     return out
 
 
