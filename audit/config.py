@@ -50,6 +50,7 @@ class SignalConfig:
     go_speed_mps: float = 2.0  # above this a vehicle proceeds
     lookahead_s: float = 1.5  # a stand must last this long; a crossing must happen within it
     proceed_horizon_s: float = 4.0  # ego_proceeds: crosses the stop line within this
+    stop_horizon_s: float = 6.0  # ego_stopping: comes to a stand at the line within this
     wait_dist_m: float = 60.0  # ego_waiting: stop line at most this far ahead
     lane_half_width_m: float = 1.6  # lateral offset that still counts as the ego's lane
     lead_max_dist_m: float = 60.0
@@ -68,6 +69,7 @@ class SignalConfig:
     blocker_past_line_m: float = 6.0  # blockers up to this far past the stop line (crosswalk)
     track_gap_s: float = 0.5  # a track missing longer than this starts a new segment
     claim_settle_s: float = 0.5  # claim_light_soon: the claim changes within this time
+    claim_hold_s: float = 1.0  # ... and keeps its new state at least this long
     obstacle_hold_s: float = (
         10.0  # a lane-change cluster stays active this long after its last event
     )
@@ -94,6 +96,7 @@ class InvokeConfig:
     threshold: str = "dynamic"  # "dynamic" | "static"
     static_threshold: float = 0.4
     dynamic_fraction: float = 1.0  # threshold = fraction * mean uncertainty over the bag
+    spread_s: float = 0.0  # an uncertain frame also invokes the frames this close to it
     uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic"
 
 

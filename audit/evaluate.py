@@ -318,10 +318,9 @@ class FrameScores:
 
     @property
     def f1(self) -> float:
-        p, r = self.precision, self.recall
-        if math.isnan(p) or math.isnan(r) or p + r == 0:
-            return math.nan
-        return 2 * p * r / (p + r)
+        # 2tp / (2tp + fp + fn): a model that finds no red among red frames scores 0, not n/a
+        den = 2 * self.tp + self.fp + self.fn
+        return 2 * self.tp / den if den else math.nan
 
     def as_dict(self) -> dict[str, float | int]:
         return {

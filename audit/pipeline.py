@@ -265,7 +265,19 @@ def _frames_to_reason(
         )
     threshold = uncertainty_threshold(uncertainty, cfg)
     with np.errstate(invalid="ignore"):
-        return np.flatnonzero(uncertainty > threshold).astype(np.int64)
+        hot = uncertainty > threshold
+    # an uncertain frame invokes the reasoning around it too: the light is hard to read on
+    # this approach, and the behaviour that tells its state spans seconds, not one frame
+    k = int(round(cfg.invoke.spread_s / _frame_period_s(tables)))
+    if k > 0 and hot.any():
+        counts = np.convolve(hot.astype(np.int64), np.ones(2 * k + 1, dtype=np.int64), "same")
+        hot = (counts > 0) & ~np.isnan(uncertainty)
+    return np.flatnonzero(hot).astype(np.int64)
+
+
+def _frame_period_s(tables: LogTables) -> float:
+    stamps = tables.stamps_ns
+    return float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.1
 
 
 def _scenes(tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig) -> dict[int, Any]:

@@ -178,8 +178,14 @@ SIGNALS: dict[str, Predicate] = {
         Predicate(
             "claim_light_soon",
             ("F", "S", "State"),
-            "within the settle time after F, the claim of source S changes to State (the "
-            "light is turning: behaviour may already follow the new state)",
+            "within the settle time after F, the claim of source S changes to State and holds "
+            "it (the light is turning: behaviour may already follow the new state)",
+        ),
+        Predicate(
+            "ego_stopping",
+            ("F", "Gap_cm"),
+            "the ego brakes at F and comes to a lasting stand Gap_cm before the stop line "
+            "within the stop horizon, without crossing it",
         ),
         Predicate(
             "region_observed",

@@ -259,3 +259,12 @@ def test_claim_light_soon_marks_the_frames_before_a_change() -> None:
     soon = _facts(scene)["claim_light_soon"]
     # settle time 0.5 s at 10 Hz: frames 95..99 see the change to green coming
     assert sorted(soon) == [(f, "/labels/traffic_light", "green") for f in range(95, 100)]
+
+
+def test_a_flickering_claim_is_not_a_turning_light() -> None:
+    claims = light_claims(N, "green")
+    claims.loc[claims["frame"].isin([100, 101, 150]), "state"] = "red"  # a noisy model
+    scene = Scene(
+        profile_x(N, 20.0, 10.0), np.zeros(N), light_claims={"/labels/traffic_light": claims}
+    )
+    assert _facts(scene)["claim_light_soon"] == []

@@ -68,6 +68,7 @@ from datalog.vocab import SIGNALS, Behaviour
 
 Row = tuple[int | str, ...]
 STOP_LINE_OVERSHOOT_M = 2.0
+STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
 JUNCTION_PROBE_PAST_LINE_M = 3.0
 LANE_CHANGES = (Behaviour.CHANGE_LANE_LEFT.value, Behaviour.CHANGE_LANE_RIGHT.value)
 THROUGH_JUNCTION = (
@@ -122,12 +123,16 @@ def build_facts(
     facts: dict[str, list[Row]] = {name: [] for name in SIGNALS}
     facts["claim_light"] = _claim_light(tables, selected)
     facts["claim_light_soon"] = _claim_light_soon(
-        tables, selected, frames_for(sc.claim_settle_s, period_s)
+        tables,
+        selected,
+        frames_for(sc.claim_settle_s, period_s),
+        frames_for(sc.claim_hold_s, period_s),
     )
     facts["object_source"] = [(str(s),) for s in tables.object_claims]
     facts["governed"] = _governed(ego, selected)
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
     facts["ego_proceeds"] = _ego_proceeds(ego, sc, period_s, selected)
+    facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
     facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
     near, annotated = _objects_near_ego(tables, ego, sc, selected)
@@ -240,6 +245,37 @@ def _ego_proceeds(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.nda
     no_stop = stands[cross + 1] - stands[frames] == 0
     pick = selected & moving & in_time & no_stop
     return _rows(np.flatnonzero(pick), _cm_array(dist[pick]), _cm_array(ego.speed_mps[pick]))
+
+
+def _ego_stopping(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.ndarray) -> list[Row]:
+    """(F, Gap_cm): the ego brakes, and comes to a lasting stand Gap_cm before the stop line
+    of the same light within stop_horizon_s, without crossing it first.
+
+    Braking at F is required (speed falls by at least `STOPPING_MIN_DECEL_MPS2` over the next
+    second): a car cruising on green towards a light that will turn is not stopping yet.
+    """
+    n = len(ego.speed_mps)
+    frames = np.arange(n)
+    gov = ego.governed
+    dist = np.where(gov, ego.stop_dist_m, np.nan)
+    # next frame at or after F where the ego stands (n: never)
+    stand_idx = np.where(ego.stand, frames, n)
+    next_stand = np.minimum.accumulate(stand_idx[::-1])[::-1]
+    ok = ~ego.stand & gov & (next_stand < n)
+    ok &= next_stand - frames <= frames_for(sc.stop_horizon_s, period_s)
+    at = np.minimum(next_stand, n - 1)
+    ok &= ego.stands_ahead[at] & (ego.light_id[at] == ego.light_id)
+    with np.errstate(invalid="ignore"):
+        gap = dist[at]
+        ok &= (gap >= -STOP_LINE_OVERSHOOT_M) & (gap <= sc.wait_dist_m)
+        ok &= dist <= sc.wait_dist_m
+        # the stop line is not crossed on the way: the stand lies no further than the line
+        travelled = ego.s_m[at] - ego.s_m
+        ok &= travelled <= dist + STOP_LINE_OVERSHOOT_M
+    one_s = np.minimum(frames + frames_for(1.0, period_s), n - 1)
+    ok &= ego.speed_mps - ego.speed_mps[one_s] >= STOPPING_MIN_DECEL_MPS2 * 1.0
+    pick = selected & ok
+    return _rows(np.flatnonzero(pick), _cm_array(gap[pick]))
 
 
 # --- road users around the ego ---------------------------------------------------------------
@@ -542,8 +578,9 @@ def _claim_light(tables: LogTables, selected: np.ndarray) -> list[Row]:
     return out
 
 
-def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int) -> list[Row]:
-    """(F, S, State): within `ahead` frames after F the claim of S changes to State."""
+def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold: int) -> list[Row]:
+    """(F, S, State): within `ahead` frames after F the claim of S changes to State, and
+    keeps it for at least `hold` frames."""
     n = len(selected)
     out: set[Row] = set()
     for source, claims in tables.light_claims.items():
@@ -553,9 +590,17 @@ def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int) -> li
         f = claims["frame"].to_numpy(np.int64)
         ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < n)
         state[f[ok]] = claims["state"].astype(str).to_numpy()[ok]
+        # a turning light holds its new state; a flickering claim (a noisy model) does not
+        run = np.cumsum(np.r_[True, state[1:] != state[:-1]])
+        run_end = np.flatnonzero(np.r_[run[1:] != run[:-1], True])
+        run_len = run_end[run - 1] - np.arange(n) + 1
+        run_start = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+        steady = run_end[run - 1] - run_start[run - 1] + 1 >= hold  # F's own claim is no flicker
         for d in range(1, ahead + 1):
             later = np.r_[state[d:], np.full(d, "", dtype=object)]
-            change = selected & (state != "") & (later != "") & (later != state)
+            lasting = np.r_[run_len[d:], np.zeros(d, dtype=np.int64)] >= hold
+            change = selected & steady & (state != "") & (later != "") & (later != state)
+            change &= lasting
             out.update(
                 (int(fr), str(source), str(st))
                 for fr, st in zip(np.flatnonzero(change), later[change])
