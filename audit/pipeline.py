@@ -268,7 +268,7 @@ def _frames_to_reason(
         hot = uncertainty > threshold
     # an uncertain frame invokes the reasoning around it too: the light is hard to read on
     # this approach, and the behaviour that tells its state spans seconds, not one frame
-    k = int(round(cfg.invoke.spread_s / _frame_period_s(tables)))
+    k = round(cfg.invoke.spread_s / _frame_period_s(tables))
     if k > 0 and hot.any():
         counts = np.convolve(hot.astype(np.int64), np.ones(2 * k + 1, dtype=np.int64), "same")
         hot = (counts > 0) & ~np.isnan(uncertainty)
