@@ -91,8 +91,13 @@ class _Clock:
         self._t = now
 
 
-def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) -> AuditResult:
-    """Audit one log. Raises AuditError subclasses (and RuleError) on input it cannot audit."""
+def audit_bag(
+    path: Path, cfg: AuditConfig, progress: Progress | None = None, bag_name: str | None = None
+) -> AuditResult:
+    """Audit one log. Raises AuditError subclasses (and RuleError) on input it cannot audit.
+
+    `bag_name` names the output (default: the log's file name without extension).
+    """
     say = progress or (lambda _msg: None)
     clock = _Clock()
     packs = [_load_pack(name, cfg) for name in cfg.rules]
@@ -123,6 +128,8 @@ def audit_bag(path: Path, cfg: AuditConfig, progress: Progress | None = None) ->
     derivations = reason(facts, packs, frames_per_kb=cfg.frames_per_kb, workers=cfg.workers)
     clock.lap("reasoning")
     stamps = tables.stamps_ns
+    if bag_name:
+        tables = dataclasses.replace(tables, bag=bag_name)
     findings = build_findings(tables.bag, derivations, stamps, facts, packs)
     verdicts = frame_verdicts(derivations, facts, stamps)
     clock.lap("findings")
@@ -384,6 +391,22 @@ class BagOutcome:
     written: tuple[Path, ...] = ()
 
 
+def output_names(paths: Sequence[Path]) -> list[str]:
+    """One output folder name per log: its name without extension, made unique within a run
+    (`town.bag` and `town.mcap` become `town-bag` and `town-mcap`)."""
+    stems = [p.stem if p.is_file() else p.name for p in paths]  # as ingest names a log
+    names = []
+    for path, stem in zip(paths, stems):
+        name = stem
+        if stems.count(stem) > 1:
+            name = f"{stem}-{path.suffix.lstrip('.') or 'dir'}"
+        base, i = name, 2
+        while name in names:
+            name, i = f"{base}-{i}", i + 1
+        names.append(name)
+    return names
+
+
 class ProgressSink(Protocol):
     def start(self, path: Path) -> None: ...
     def __call__(self, stage: str) -> None: ...
@@ -401,11 +424,11 @@ def run_audit(
     error); a config or rule-pack error is the same for every log and propagates.
     """
     outcomes: list[BagOutcome] = []
-    for path in paths:
+    for path, name in zip(paths, output_names(paths)):
         if progress is not None:
             progress.start(path)
         try:
-            result = audit_bag(path, cfg, progress)
+            result = audit_bag(path, cfg, progress, bag_name=name)
             written = write_reports(out, result.report, options=write_options(cfg))
         except (IngestError, ReportError) as err:
             outcomes.append(BagOutcome(path, None, error=str(err)))

@@ -164,3 +164,12 @@ def test_python_dash_m_works() -> None:
         [sys.executable, "-m", "audit", "--help"], capture_output=True, text=True, check=False
     )
     assert proc.returncode == 0 and "simulate" in proc.stdout
+
+
+def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:
+    bag, mcap = SAMPLES / "clean_grid.bag", SAMPLES / "clean_grid.mcap"
+    assert main([str(bag), str(mcap), "--out", str(tmp_path), "--quiet"]) == 0
+    run = json.loads((tmp_path / "run-summary.json").read_text())
+    assert [b["bag"] for b in run["bags"]] == ["clean_grid-bag", "clean_grid-mcap"]
+    for name in ("clean_grid-bag", "clean_grid-mcap"):
+        assert (tmp_path / name / "report.md").is_file()
