@@ -24,20 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
+from audit.evaluate import MANIFEST_COLUMNS as REQUIRED_MANIFEST_COLUMNS
 from audit.sim.config import SimConfig
 from audit.sim.world import GREEN, RED, Trace
 from datalog.vocab import LightState
 
 LIGHT_SOURCE = "/labels/traffic_light"
 OBJECT_SOURCE = "/labels/objects"
+# the columns `audit eval` requires, then the simulator's extras
 MANIFEST_COLUMNS = (
-    "kind",
-    "source",
-    "start_ns",
-    "end_ns",
-    "first_frame",
-    "last_frame",
-    "evidence",
+    *REQUIRED_MANIFEST_COLUMNS,
     "light_id",
     "true_state",
     "claimed_state",
