@@ -100,6 +100,11 @@ def main() -> None:
     ap.add_argument("--vehicles", type=int, default=100)
     ap.add_argument("--seed", type=int, default=21)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument(
+        "--perception",
+        action="store_true",
+        help="also run the traffic-light model on every camera frame (issue 4: <= 3 min)",
+    )
     args = ap.parse_args()
 
     path, sim_s = ensure_log(args.duration, args.vehicles, args.seed)
@@ -109,6 +114,8 @@ def main() -> None:
     )
 
     cfg = dataclasses.replace(AuditConfig(), workers=args.workers)
+    if args.perception:
+        cfg = dataclasses.replace(cfg, perception=dataclasses.replace(cfg.perception, enabled=True))
     t0 = time.perf_counter()
     result = audit_bag(path, cfg)
     with tempfile.TemporaryDirectory() as out:
@@ -121,8 +128,12 @@ def main() -> None:
         f"audit end to end: {total:.1f} s for {result.n_frames} frames "
         f"({len(result.findings)} findings), workers={args.workers}"
     )
-    for name in ("rules_load", "ingest", "clustering", "signals", "reasoning", "findings"):
-        print(f"  {name:<11} {laps.get(name, 0.0):7.2f} s")
+    for name in (
+        "rules_load", "ingest", "perception", "clustering", "signals", "reasoning", "findings"
+    ):  # fmt: skip
+        if name not in laps:
+            continue
+        print(f"  {name:<11} {laps[name]:7.2f} s")
     print(
         f"  reasoning: {stats['facts']} facts in {stats['windows']} windows; fact loading "
         f"{stats['load_s']:.2f} s, query {stats['query_s']:.2f} s (summed over windows), "
@@ -131,6 +142,8 @@ def main() -> None:
     print(f"  reports + pictures {total - sum(laps.values()):.2f} s")
     print(f"peak RSS: audit process {own:.0f} MB, largest reasoning worker {children:.0f} MB")
 
+    if args.perception:
+        return  # the clingo comparison runs on the rules' facts without perception
     # the same rules on the same facts in clingo
     tables = read_log(path, cfg.topics, tolerance_ms=cfg.align.tolerance_ms)
     events = build_events(tables, cfg.signals)
