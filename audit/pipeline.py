@@ -134,7 +134,7 @@ def audit_bag(
     verdicts = frame_verdicts(derivations, facts, stamps)
     clock.lap("findings")
 
-    scenes = _scenes(tables, findings, cfg) if cfg.report.birdseye else {}
+    scenes = _scenes(tables, findings, cfg, clusters) if cfg.report.birdseye else {}
     clock.lap("scenes")
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
@@ -287,10 +287,24 @@ def _frame_period_s(tables: LogTables) -> float:
     return float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.1
 
 
-def _scenes(tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig) -> dict[int, Any]:
+def _scenes(
+    tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig, clusters: pd.DataFrame
+) -> dict[int, Any]:
     from audit.scenes import scene_at
+    from audit.signals.facts import region_corners
 
-    return {i: scene_at(tables, f) for i, f in enumerate(findings[: cfg.report.max_pictures])}
+    by_id = {int(c["cluster_id"]): c for _, c in clusters.iterrows()}
+    out = {}
+    for i, f in enumerate(findings[: cfg.report.max_pictures]):
+        region = None
+        if f.rule_id.startswith("obstacle."):
+            ids = f.evidence.get("cluster_ids")
+            cluster_ids = ids if isinstance(ids, list | tuple) else []
+            hits = [by_id[int(c)] for c in cluster_ids if int(c) in by_id]
+            if hits:
+                region = region_corners(hits[0], cfg.signals)
+        out[i] = scene_at(tables, f, region=region)
+    return out
 
 
 def _coverage(tables: LogTables) -> dict[str, Any]:

@@ -82,7 +82,18 @@ def _stop_line(
     return ((cx - nx, cy - ny), (cx + nx, cy + ny))
 
 
-def scene_at(tables: LogTables, finding: Finding, view_half_m: float = 50.0) -> Scene:
+def scene_at(
+    tables: LogTables,
+    finding: Finding,
+    view_half_m: float = 50.0,
+    region: np.ndarray | None = None,
+) -> Scene:
+    """The scene at the finding's first frame; `region` (4, 2) is an obstacle search region,
+    and the view widens to show it."""
+    if region is not None:
+        ego0 = tables.ego.iloc[min(int(finding.first_frame), len(tables.ego) - 1)]
+        reach = np.hypot(region[:, 0] - float(ego0["x_m"]), region[:, 1] - float(ego0["y_m"]))
+        view_half_m = max(view_half_m, min(float(reach.max()) + 5.0, 200.0))
     frame = int(finding.first_frame)
     ego = tables.ego.iloc[min(frame, len(tables.ego) - 1)]
     ex, ey = float(ego["x_m"]), float(ego["y_m"])
@@ -118,6 +129,6 @@ def scene_at(tables: LogTables, finding: Finding, view_half_m: float = 50.0) -> 
         ego_yaw_rad=float(ego["yaw_rad"]),
         boxes=tuple(boxes),
         junctions=polygons,
-        region=_region(finding),
+        region=region if region is not None else _region(finding),
         view_half_m=view_half_m,
     )

@@ -501,6 +501,22 @@ def _claimed_objects_ahead(
     return out
 
 
+def region_corners(cluster: pd.Series, sc: SignalConfig) -> np.ndarray:
+    """(4, 2) map-frame corners of the region ahead of a lane-change cluster: its location
+    box, extended `region_ahead_m` along its travel direction and `region_margin_m` sideways
+    (the region `claimed_object_ahead` searches)."""
+    heading = float(cluster["heading_rad"])
+    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
+    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
+    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
+    a0, a1 = float(along.min()), float(along.max()) + sc.region_ahead_m
+    l0, l1 = float(lat.min()) - sc.region_margin_m, float(lat.max()) + sc.region_margin_m
+    a = np.array([a0, a1, a1, a0])
+    b = np.array([l0, l0, l1, l1])
+    c, s_ = np.cos(heading), np.sin(heading)
+    return np.stack([a * c - b * s_, a * s_ + b * c], axis=1)
+
+
 def _region_far_end(cluster: pd.Series, sc: SignalConfig) -> tuple[float, float]:
     """Map point at the far end of the region ahead of a cluster, on its centre line."""
     heading = float(cluster["heading_rad"])
