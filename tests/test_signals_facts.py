@@ -268,3 +268,15 @@ def test_a_flickering_claim_is_not_a_turning_light() -> None:
         profile_x(N, 20.0, 10.0), np.zeros(N), light_claims={"/labels/traffic_light": claims}
     )
     assert _facts(scene)["claim_light_soon"] == []
+
+
+def test_a_short_first_claim_on_entering_the_light_can_still_turn() -> None:
+    """Red for 3 frames as the ego comes in reach of the light, then a lasting green."""
+    has = np.arange(N) >= 100
+    claims = light_claims(N, "green", has_light=has)
+    claims.loc[claims["frame"].between(100, 102), "state"] = "red"
+    scene = Scene(
+        profile_x(N, 20.0, 10.0), np.zeros(N), light_claims={"/labels/traffic_light": claims}
+    )
+    soon = _facts(scene)["claim_light_soon"]
+    assert sorted(soon) == [(f, "/labels/traffic_light", "green") for f in range(100, 103)]

@@ -611,7 +611,11 @@ def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold:
         run_end = np.flatnonzero(np.r_[run[1:] != run[:-1], True])
         run_len = run_end[run - 1] - np.arange(n) + 1
         run_start = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
-        steady = run_end[run - 1] - run_start[run - 1] + 1 >= hold  # F's own claim is no flicker
+        # F's own claim is no flicker: it lasts, or it is the first claim since the ego
+        # entered the light's reach (how long the light showed it before, no one can tell)
+        starts = run_start[run - 1]
+        fresh = (starts == 0) | (state[np.maximum(starts - 1, 0)] == "")
+        steady = (run_end[run - 1] - starts + 1 >= hold) | fresh
         for d in range(1, ahead + 1):
             later = np.r_[state[d:], np.full(d, "", dtype=object)]
             lasting = np.r_[run_len[d:], np.zeros(d, dtype=np.int64)] >= hold
