@@ -173,3 +173,12 @@ def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:
     assert [b["bag"] for b in run["bags"]] == ["clean_grid-bag", "clean_grid-mcap"]
     for name in ("clean_grid-bag", "clean_grid-mcap"):
         assert (tmp_path / name / "report.md").is_file()
+
+
+@pytest.mark.parametrize("name", ["clean_grid.bag", "clean_grid.mcap"])
+def test_identity_a_clean_log_gives_no_findings_at_all(name: str, tmp_path: Path) -> None:
+    assert main([str(SAMPLES / name), "--out", str(tmp_path), "--quiet"]) == 0
+    run = json.loads((tmp_path / "run-summary.json").read_text())
+    assert run["bags"][0]["findings"] == 0
+    folder = tmp_path / run["bags"][0]["bag"]
+    assert (folder / "findings.csv").read_text().count("\n") == 1  # the header only
