@@ -172,3 +172,29 @@ def test_claim_about_to_turn_is_an_exception(pack: RulePack) -> None:
     # a change to another state (yellow) is no excuse
     facts["claim_light_soon"] = [(f, LABELS, "yellow") for f in frames(15, 19)]
     assert fired(pack, facts) == {RED: set(frames(10, 19))}
+
+
+def stopping_scene(gap_cm: int = 250) -> Facts:
+    """The ego brakes towards an empty stop line and will stand gap_cm before it."""
+    return {
+        "governed": [(f, 5, 2000 - 100 * (f - 70)) for f in frames(70, 79)],
+        "ego_stopping": [(f, gap_cm) for f in frames(70, 79)],
+        "claim_light": [(f, LABELS, "green") for f in frames(70, 79)],
+    }
+
+
+def test_ego_braking_to_a_stand_first_at_the_line_infers_red(pack: RulePack) -> None:
+    result = reason(stopping_scene(), [pack])
+    assert {v.frame for v in result.violations()} == set(frames(70, 79))
+    assert {s for v in result.violations() for s in v.support} == {("red_stopping", 5)}
+
+
+def test_stopping_short_of_the_line_or_behind_a_lead_is_no_evidence(pack: RulePack) -> None:
+    assert fired(pack, stopping_scene(gap_cm=2500)) == {}
+    facts = merge(stopping_scene(), {"lead_proceeds": [(f, 8, 500) for f in frames(70, 79)]})
+    assert fired(pack, facts) == {}
+
+
+def test_blocker_explains_stopping_first_at_the_line(pack: RulePack) -> None:
+    facts = merge(stopping_scene(), {"blocker_ahead": [(f, 99, 150) for f in frames(70, 74)]})
+    assert fired(pack, facts) == {GREEN: set(frames(75, 79))}

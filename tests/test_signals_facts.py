@@ -280,3 +280,12 @@ def test_a_short_first_claim_on_entering_the_light_can_still_turn() -> None:
     )
     soon = _facts(scene)["claim_light_soon"]
     assert sorted(soon) == [(f, "/labels/traffic_light", "green") for f in range(100, 103)]
+
+
+def test_ego_stopping_marks_the_braking_before_the_wait() -> None:
+    facts = _facts(_red_light_scene())
+    stopping = {int(r[0]): int(r[1]) for r in facts["ego_stopping"]}
+    waiting = {int(r[0]) for r in facts["ego_waiting"]}
+    assert stopping and max(stopping) < min(waiting)
+    assert set(stopping.values()) == {1000}  # it stands 10 m before the line
+    assert not _facts(_free_flow_scene())["ego_stopping"]
