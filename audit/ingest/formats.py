@@ -67,9 +67,12 @@ class Container(ABC):
         """Release the files; the base holds none."""
 
     def channels(self) -> dict[str, Channel]:
+        by_topic: dict[str, list[Connection]] = {}
+        for c in self.connections():
+            by_topic.setdefault(c.topic, []).append(c)
         out: dict[str, Channel] = {}
-        for topic in sorted({c.topic for c in self.connections()}):
-            conns = self._topic_conns(topic)
+        for topic in sorted(by_topic):
+            conns = by_topic[topic]
             types = tuple(dict.fromkeys(c.msgtype for c in conns))
             out[topic] = Channel(topic, types[0], types, sum(c.msgcount for c in conns))
         return out

@@ -360,11 +360,7 @@ def _objects(
     choice = nearest_within(frame_ns, arrays.stamps_ns, tol_ns)
     cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(arrays.stamps_ns)))
     frames, rows = expand_rows(choice, arrays.starts, arrays.counts)
-    msg_of_row = np.repeat(np.arange(len(arrays.counts)), arrays.counts)
-    data: dict[str, np.ndarray] = {
-        "frame": frames,
-        "stamp_ns": arrays.stamps_ns[msg_of_row[rows]] if len(rows) else frames * 0,
-    }
+    data: dict[str, np.ndarray] = {"frame": frames, "stamp_ns": arrays.stamps_ns[choice[frames]]}
     for key, values in arrays.rows.items():
         data[key] = values[rows]
     df = pd.DataFrame(data)
@@ -416,13 +412,14 @@ def _status(r: _Read, frame_ns: np.ndarray, cov: dict[Role, RoleCoverage]) -> pd
     choice = carried_forward(frame_ns, msg_ns)
     cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(msg_ns)))
     # a status message carries only the lights that changed: fold them into full states
+    order = np.argsort(msg_ns, kind="stable")
     full: list[dict[int, str]] = []
     state: dict[int, str] = {}
-    for i in np.argsort(msg_ns, kind="stable"):
+    for i in order:
         state = {**state, **acc.states[i]}
         full.append(state)
     order_pos = np.empty(len(msg_ns), dtype=np.int64)
-    order_pos[np.argsort(msg_ns, kind="stable")] = np.arange(len(msg_ns))
+    order_pos[order] = np.arange(len(msg_ns))
     frames: list[int] = []
     ids: list[int] = []
     states: list[str] = []

@@ -172,7 +172,6 @@ CONTAINERS = (".bag", ".mcap")
 class _Topic:
     kind: Kind
     connection: Any
-    last_ns: int = -1
 
 
 @dataclass
@@ -245,7 +244,8 @@ class BagWriter:
                     # STORAGE mode = zstd-compressed MCAP chunks: still a standard bare .mcap
                     self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
             self._writer.open()
-        except OSError as err:
+        except Exception as err:  # rosbags' WriterError as well as OSError
+            self.abort()
             raise SimulationError(f"{self.path}: cannot write bag ({err})") from err
 
     def close(self) -> None:
@@ -262,7 +262,10 @@ class BagWriter:
                     raise SimulationError(f"{self.path}: rosbag2 writer made {len(inner)} files")
                 os.replace(inner[0], self.path)
                 self._remove_tmp()
-        except OSError as err:
+        except SimulationError:
+            self.abort()
+            raise
+        except Exception as err:  # rosbags' WriterError as well as OSError
             self.abort()
             raise SimulationError(f"{self.path}: cannot finish bag ({err})") from err
 
@@ -308,7 +311,6 @@ class BagWriter:
         else:
             raw = store.serialize_cdr(msg, kind.value)
         self._writer.write(entry.connection, int(stamp_ns), raw)
-        entry.last_ns = int(stamp_ns)
 
 
 # ---- record -> message ----

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from audit.cli import command
+from audit.errors import SimulationError
 from audit.sim.config import CONTAINERS, OBSTACLES, SCENARIOS, WEATHERS, SimConfig
 from audit.sim.run import simulate
 
@@ -63,8 +64,6 @@ def setup(p: argparse.ArgumentParser) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from audit.errors import SimulationError
-
     w, sep, h = text.lower().partition("x")
     if not sep or not w.isdigit() or not h.isdigit():
         raise SimulationError(f"--image-size {text!r}: expected WIDTHxHEIGHT, e.g. 256x192")

@@ -107,10 +107,10 @@ class SimConfig:
 
     def out_paths(self) -> list[Path]:
         """The bag files this run writes (one per container)."""
-        stem = self.out.with_suffix("") if self.out.suffix in (".bag", ".mcap") else self.out
-        if self.container == Container.BOTH:
-            return [stem.with_suffix(".bag"), stem.with_suffix(".mcap")]
-        return [stem.with_suffix(f".{self.container}")]
+        # append rather than with_suffix: a dotted name ("town.v2") keeps its inner dots
+        base = self.out.with_suffix("")
+        exts = ("bag", "mcap") if self.container == Container.BOTH else (self.container,)
+        return [base.with_name(f"{base.name}.{ext}") for ext in exts]
 
 
 def _choice(key: str, value: str, allowed: tuple[str, ...]) -> None:

@@ -16,9 +16,7 @@ it is within range of the ego. `evidence` in the manifest is defined from simula
 
 from __future__ import annotations
 
-import csv
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +24,7 @@ import numpy as np
 
 from audit.evaluate import MANIFEST_COLUMNS as REQUIRED_MANIFEST_COLUMNS
 from audit.sim.config import SimConfig
+from audit.sim.truth import write_csv
 from audit.sim.world import GREEN, RED, Trace
 from datalog.vocab import LightState
 
@@ -111,15 +110,19 @@ def _runs(trace: Trace) -> list[tuple[int, int]]:
     return [r for r in runs if r[1] - r[0] >= MIN_FLIP_FRAMES]
 
 
-def choose_flips(trace: Trace, cfg: SimConfig, rng: np.random.Generator) -> list[tuple[int, int]]:
-    """Non-overlapping [start, stop) flip windows; a share of them where evidence exists."""
+def choose_flips(
+    trace: Trace, cfg: SimConfig, rng: np.random.Generator, crossings: dict[int, int]
+) -> list[tuple[int, int]]:
+    """Non-overlapping [start, stop) flip windows; a share of them where evidence exists.
+
+    `crossings` is `crossing_frames(trace)`.
+    """
     n_target = round(cfg.flip_rate_per_min * len(trace.frames) * cfg.step_s / 60.0)
     if cfg.flip_rate_per_min > 0:
         n_target = max(1, n_target)
     runs = _runs(trace)
     if n_target == 0 or not runs:
         return []
-    crossings = crossing_frames(trace)
     windows: list[tuple[int, int, bool]] = []
     for a, b in runs:
         for length in (MAX_FLIP_FRAMES, 20, MIN_FLIP_FRAMES):
@@ -159,7 +162,7 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
     state = np.array([f.light_state for f in trace.frames], dtype=np.int64)
     crossings = crossing_frames(trace)
     injections: list[Injection] = []
-    for s, e in choose_flips(trace, cfg, rng):
+    for s, e in choose_flips(trace, cfg, rng, crossings):
         true = int(state[s])
         claimed = GREEN if true == RED else RED
         state[s:e] = claimed
@@ -183,9 +186,9 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
         )
     hidden = np.zeros(n, dtype=bool)
     if trace.obstacle is not None and cfg.obstacle_missing:
-        in_range = np.array([any(o.injected for o in f.objects) for f in trace.frames], dtype=bool)
-        hidden = in_range.copy()
-        for a, b in _true_runs(in_range):
+        # hidden exactly while the obstacle is published (within the ego's object range)
+        hidden = np.array([any(o.injected for o in f.objects) for f in trace.frames], dtype=bool)
+        for a, b in _true_runs(hidden):
             changers = _visible_lane_changers(trace, a, b)
             ob = trace.obstacle
             injections.append(
@@ -229,31 +232,26 @@ def _visible_lane_changers(trace: Trace, a: int, b: int) -> set[str]:
 def write_manifest(path: Path, trace: Trace, labels: Labels) -> Path:
     """One CSV row per injected error; written to a temporary name, then renamed."""
     stamps = [f.stamp_ns for f in trace.frames]
-    tmp = path.with_name(f".{path.name}.partial")
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(MANIFEST_COLUMNS)
-        for i in labels.injections:
-            w.writerow(
-                [
-                    i.kind,
-                    i.source,
-                    stamps[i.first_frame],
-                    stamps[i.last_frame],
-                    i.first_frame,
-                    i.last_frame,
-                    "true" if i.evidence else "false",
-                    i.light_id or "",
-                    _state_name(i.true_state),
-                    _state_name(i.claimed_state),
-                    i.track_id or "",
-                    _num(i.x_m),
-                    _num(i.y_m),
-                    i.detail,
-                ]
-            )
-    os.replace(tmp, path)
-    return path
+    rows = (
+        [
+            i.kind,
+            i.source,
+            stamps[i.first_frame],
+            stamps[i.last_frame],
+            i.first_frame,
+            i.last_frame,
+            "true" if i.evidence else "false",
+            i.light_id or "",
+            _state_name(i.true_state),
+            _state_name(i.claimed_state),
+            i.track_id or "",
+            _num(i.x_m),
+            _num(i.y_m),
+            i.detail,
+        ]
+        for i in labels.injections
+    )
+    return write_csv(path, MANIFEST_COLUMNS, rows)
 
 
 def _state_name(code: int) -> str:

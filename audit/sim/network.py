@@ -134,7 +134,10 @@ def build_network(cfg: SimConfig, workdir: Path) -> Path:
         "-o",
         str(out),
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    except OSError as err:  # e.g. the binary is not executable on this platform
+        raise SimulationError(f"netgenerate cannot run ({err})") from err
     if proc.returncode != 0 or not out.exists():
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
         raise SimulationError(f"netgenerate failed for network {cfg.network!r}: {tail[0]}")
@@ -152,7 +155,12 @@ def read_junctions(net: Path) -> list[Junction]:
         jtype = j.get("type", "")
         if jtype == "internal":
             continue
-        shape = _parse_shape(j.get("shape", ""))
+        try:
+            shape = _parse_shape(j.get("shape", ""))
+        except ValueError as err:
+            raise SimulationError(
+                f"{net}: junction {j.get('id', '')!r}: bad shape ({err})"
+            ) from err
         if len(shape) < 3:
             continue  # dead ends without area: nothing for the auditor to reason about
         out.append(Junction(j.get("id", ""), jtype.startswith("traffic_light"), shape))

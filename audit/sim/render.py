@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from audit.errors import SimulationError
 from audit.sim.config import Weather
 from audit.sim.world import GREEN, RED, YELLOW, Frame, LightGroup
 
@@ -91,7 +92,7 @@ class Renderer:
         img = self._weather(img, k)
         ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if not ok:  # pragma: no cover - OpenCV encodes any uint8 image
-            raise RuntimeError("jpeg encoding failed")
+            raise SimulationError(f"camera frame {k}: jpeg encoding failed")
         return buf.tobytes()
 
     def _draw_road(self, img: np.ndarray, lanes: int) -> None:

@@ -24,7 +24,7 @@ from audit.ingest.write import (
     OdometryRecord,
     VehicleInfoRecord,
 )
-from audit.sim.config import SimConfig, manifest_path
+from audit.sim.config import Scenario, SimConfig, manifest_path
 from audit.sim.inject import Labels, inject, write_manifest
 from audit.sim.network import Junction, build_network, read_junctions
 from audit.sim.render import Renderer
@@ -85,7 +85,7 @@ def _render_all(cfg: SimConfig, trace: Trace, say: Progress) -> list[bytes]:
     say("rendering camera")
     r = Renderer(cfg.image_width, cfg.image_height, cfg.weather, cfg.seed, cfg.jpeg_quality)
     r.set_lights(trace.lights)
-    lanes = 3 if cfg.scenario == "obstacle" else 2
+    lanes = 3 if cfg.scenario == Scenario.OBSTACLE else 2  # as netgenerate_args
     return [r.render(k, f, lanes) for k, f in enumerate(trace.frames)]
 
 

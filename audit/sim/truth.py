@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from audit.errors import SimulationError
 from audit.sim.world import CLS_CAR, CLS_TRUCK, Trace
 from datalog.vocab import PAPER_BEHAVIOURS, Behaviour
 
@@ -137,16 +138,25 @@ def _frame_labels(lanes: Sequence[str], directions: dict[str, str]) -> list[Beha
     return labels
 
 
+def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
+    """A CSV written to a temporary name, then renamed; never left half-written."""
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        with tmp.open("w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(header)
+            w.writerows(rows)
+        os.replace(tmp, path)
+    except OSError as err:
+        tmp.unlink(missing_ok=True)
+        raise SimulationError(f"{path}: cannot write ({err})") from err
+    return path
+
+
 def write_behaviours(path: Path, events: Iterable[TruthEvent]) -> Path:
     """The events as CSV (TRUTH_COLUMNS); written to a temporary name, then renamed."""
-    tmp = path.with_name(f".{path.name}.partial")
-    with tmp.open("w", newline="", encoding="utf-8") as fh:
-        w = csv.writer(fh)
-        w.writerow(TRUTH_COLUMNS)
-        for e in events:
-            w.writerow([e.track_id, e.behaviour.value, e.first_frame, e.last_frame])
-    os.replace(tmp, path)
-    return path
+    rows = ([e.track_id, e.behaviour.value, e.first_frame, e.last_frame] for e in events)
+    return write_csv(path, TRUTH_COLUMNS, rows)
 
 
 def read_behaviours(path: Path) -> pd.DataFrame:

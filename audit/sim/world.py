@@ -462,7 +462,8 @@ class _World:
         self.ts.vehicle.setColor("ego", (255, 0, 0, 255))
 
     # ---- recording ----
-    def _object(self, vid: str) -> SimObject:
+    def _object(self, vid: str, fx: float, fy: float) -> SimObject:
+        """The vehicle `vid` whose front bumper SUMO puts at (fx, fy)."""
         v = self.ts.vehicle
         if vid not in self.ids:
             self.ids[vid] = (
@@ -472,7 +473,6 @@ class _World:
             )
             self.dims[vid] = self._dims(v.getTypeID(vid))
         cls, length, width, height = self.dims[vid]
-        fx, fy = v.getPosition(vid)
         yaw = _yaw_from_sumo(v.getAngle(vid))
         return SimObject(
             id=self.ids[vid],
@@ -497,11 +497,8 @@ class _World:
         if type_id.startswith("obstacle_"):
             kind = ObstacleKind(type_id.removeprefix("obstacle_"))
             length, width, height = OBSTACLE_DIMS_M[kind]
-            return (CLS_CAR if kind is ObstacleKind.VEHICLE else CLS_UNKNOWN_SMALL), *(
-                length,
-                width,
-                height,
-            )
+            cls = CLS_CAR if kind is ObstacleKind.VEHICLE else CLS_UNKNOWN_SMALL
+            return cls, length, width, height
         return CLS_CAR, 4.5, 1.8, 1.5
 
     def _ego_light(self, ex: float, ey: float, road: str) -> tuple[bool, int, int, float, Any]:
@@ -534,7 +531,7 @@ class _World:
         if ob is None:
             return
         for vid in self.ts.edge.getLastStepVehicleIDs(ob.edge_id):
-            if vid in ("obstacle",):
+            if vid == "obstacle":
                 continue
             lane = self.ts.vehicle.getLaneIndex(vid)
             pos = self.ts.vehicle.getLanePosition(vid)
@@ -559,12 +556,12 @@ class _World:
         frames: list[Frame] = []
         n = self.cfg.n_frames
         range2 = self.cfg.object_range_m**2
+        ego_len = EGO_DIMS_M[0]
         for k in range(n):
             if k:
                 self.ts.simulationStep()
             if "ego" not in v.getIDList():
                 break  # the ego reached the end of its route
-            ego_len = EGO_DIMS_M[0]
             fx, fy = v.getPosition("ego")
             yaw = _yaw_from_sumo(v.getAngle("ego"))
             ex, ey = fx - ego_len / 2 * math.cos(yaw), fy - ego_len / 2 * math.sin(yaw)
@@ -575,7 +572,7 @@ class _World:
                     continue
                 px, py = v.getPosition(vid)
                 if (px - ex) ** 2 + (py - ey) ** 2 <= range2:
-                    objects.append(self._object(vid))
+                    objects.append(self._object(vid, px, py))
             has, lid, state, dist, view = self._ego_light(ex, ey, road)
             self._track_lane_changes(k)
             frames.append(
