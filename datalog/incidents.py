@@ -70,7 +70,10 @@ class _Fields(dict[str, str]):
 
 
 def _fill(template: str, fields: Mapping[str, str]) -> str:
-    return string.Formatter().vformat(template, (), _Fields(fields))
+    try:
+        return string.Formatter().vformat(template, (), _Fields(fields))
+    except (ValueError, IndexError) as err:  # a format spec or index the text cannot take
+        raise RuleError(f"explanation template {template!r}: {err}") from err
 
 
 def _finding(

@@ -180,6 +180,8 @@ def _read(path: Path, pack: str) -> str:
         return path.read_text(encoding="utf-8")
     except OSError as err:
         raise RuleError(f"pack {pack}: cannot read {path}: {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise RuleError(f"pack {pack}: {path} is not UTF-8 text ({err.reason})") from err
 
 
 def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
@@ -187,6 +189,21 @@ def _table(data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise RuleError(f"{where}: [{key}] must be a table")
     return value
+
+
+def _tables(data: Mapping[str, Any], key: str, where: str) -> list[Mapping[str, Any]]:
+    """An array of tables (`[[key]]`), each entry checked to be a table."""
+    value = data.get(key, [])
+    if not isinstance(value, list) or not all(isinstance(v, Mapping) for v in value):
+        raise RuleError(f"{where}: {key} must be an array of tables ([[{key}]])")
+    return value
+
+
+def _strs(data: Mapping[str, Any], key: str, where: str) -> tuple[str, ...]:
+    value = data.get(key, ())
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        raise RuleError(f"{where}: key {key!r} must be a list of strings")
+    return tuple(value)
 
 
 def _str(data: Mapping[str, Any], key: str, where: str, default: str | None = None) -> str:
@@ -206,6 +223,8 @@ def _param_specs(meta: Mapping[str, Any], where: str) -> tuple[ParamSpec, ...]:
     specs = []
     for pname, spec in _table(meta, "params", where).items():
         at = f"{where} [params.{pname}]"
+        if not isinstance(spec, Mapping):
+            raise RuleError(f"{at}: must be a table with a default, unit and description")
         _known_keys(spec, {"default", "unit", "description"}, at)
         default = spec.get("default")
         if type(default) is not int:
@@ -230,18 +249,26 @@ def _resolve_params(
 
 
 def _substitute(pack: str, path: Path, text: str, params: Mapping[str, int]) -> str:
-    for _lit, fname, _spec, _conv in string.Formatter().parse(text):
-        if fname is not None and fname not in params:
-            raise RuleError(f"pack {pack}, {path.name}: placeholder {{{fname}}} is no parameter")
-    return text.format_map(params)
+    try:
+        for _lit, fname, _spec, _conv in string.Formatter().parse(text):
+            if fname is not None and fname not in params:
+                raise RuleError(
+                    f"pack {pack}, {path.name}: placeholder {{{fname}}} is no parameter"
+                )
+        return text.format_map(params)
+    except ValueError as err:  # a lone brace or a bad format spec
+        raise RuleError(f"pack {pack}, {path.name}: bad placeholder ({err})") from err
 
 
-def _template_fields(template: str) -> set[str]:
-    return {f for _l, f, _s, _c in string.Formatter().parse(template) if f}
+def _template_fields(pack: str, where: str, template: str) -> set[str]:
+    try:
+        return {f for _l, f, _s, _c in string.Formatter().parse(template) if f}
+    except ValueError as err:  # a lone brace
+        raise RuleError(f"pack {pack}, {where}: bad template ({err})") from err
 
 
 def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> None:
-    bad = sorted(_template_fields(template) - allowed)
+    bad = sorted(_template_fields(pack, where, template) - allowed)
     if bad:
         raise RuleError(
             f"pack {pack}, {where}: template field {{{bad[0]}}} is not an evidence "
@@ -270,7 +297,7 @@ def _load(
         {"name", "description", "requires", "inferred", "text_fields"},
         f"pack {name}, {where} [pack]",
     )
-    requires = tuple(head.get("requires", ()))
+    requires = _strs(head, "requires", f"pack {name}, {where} [pack]")
     for pred in requires:
         if pred not in SIGNALS:
             raise RuleError(
@@ -284,14 +311,15 @@ def _load(
     rules = parse_program(name, dl_path.name, program)
     signal_args = {n: p.args for n, p in SIGNALS.items()}
     arities = lint_program(name, dl_path.name, rules, signal_args, set(requires))
-    text_fields = tuple(head.get("text_fields", ()))
+    text_fields = _strs(head, "text_fields", f"pack {name}, {where} [pack]")
     allowed = set(text_fields) | GENERIC_FIELDS
-    subrules = tuple(_subrule(name, where, s, allowed) for s in meta.get("subrules", ()))
+    at = f"pack {name}, {where}"
+    subrules = tuple(_subrule(name, where, s, allowed) for s in _tables(meta, "subrules", at))
     exceptions = tuple(
         ExceptionSpec(_str(e, "id", where), _str(e, "description", where, ""))
-        for e in meta.get("exceptions", ())
+        for e in _tables(meta, "exceptions", at)
     )
-    rule_specs = tuple(_rule_spec(name, where, r, allowed) for r in meta.get("rules", ()))
+    rule_specs = tuple(_rule_spec(name, where, r, allowed) for r in _tables(meta, "rules", at))
     inferred = head.get("inferred")
     _check_declared(name, where, arities, subrules, exceptions, rule_specs, inferred)
     return RulePack(

@@ -82,7 +82,7 @@ def config_from_json(text: str, where: str) -> ModelConfig:
     if data.get("version", CONFIG_VERSION) != CONFIG_VERSION:
         raise ModelError(f"{where}: config version {data['version']!r} is not {CONFIG_VERSION}")
     try:
-        return ModelConfig(
+        cfg = ModelConfig(
             name=str(data["name"]),
             task=Task(data["task"]),
             input_channels=int(data["input_channels"]),
@@ -101,6 +101,12 @@ def config_from_json(text: str, where: str) -> ModelConfig:
         raise ModelError(f"{where}: missing key {err.args[0]!r}") from err
     except (TypeError, ValueError) as err:
         raise ModelError(f"{where}: malformed value ({err})") from err
+    if not len(cfg.mean) == len(cfg.std) == cfg.input_channels:
+        raise ModelError(
+            f"{where}: mean and std need one value per input channel ({cfg.input_channels}), "
+            f"got {len(cfg.mean)} and {len(cfg.std)}"
+        )
+    return cfg
 
 
 def read_config(path: Path) -> ModelConfig:

@@ -19,7 +19,6 @@ from perception.errors import ModelError
 from perception.evidential import dirichlet_alpha
 
 LIGHT_LABELS = ("not_red", "red")
-RED_INDEX = 1
 
 
 @dataclass(frozen=True)
@@ -46,7 +45,7 @@ class LightPrediction(Prediction):
 
     @property
     def is_red(self) -> np.ndarray:
-        out: np.ndarray = self.label == RED_INDEX
+        out: np.ndarray = self.label == self.label_names.index("red")
         return out
 
 
@@ -119,6 +118,14 @@ class Model:
 
 class LightModel(Model):
     """Front-camera BGR uint8 images (n, h, w, 3) of any size -> red / not red."""
+
+    def __init__(self, net: nn.Module, config: ModelConfig) -> None:
+        if "red" not in config.label_names:
+            raise ModelError(
+                f"model {config.name}: a traffic-light model needs a 'red' label, "
+                f"has {list(config.label_names)}"
+            )
+        super().__init__(net, config)
 
     def to_tensor(self, inputs: np.ndarray) -> Tensor:
         if inputs.ndim != 4 or inputs.shape[3] != 3 or inputs.dtype != np.uint8:

@@ -114,7 +114,10 @@ def load_model(name: str, weights_dir: Path | None = None) -> Model:
         )
     weights = json_path.parent / (cfg.weights_file or f"{name}.pt")
     state = _read_weights(weights, cfg.weights_sha256)
-    net = builder(cfg)
+    try:
+        net = builder(cfg)
+    except (TypeError, ValueError, RuntimeError) as err:  # arch values the builder rejects
+        raise ModelError(f"{json_path}: cannot build the network it describes ({err})") from err
     try:
         net.load_state_dict(state, strict=True)
     except RuntimeError as err:

@@ -19,7 +19,7 @@ from perception.config import ModelConfig, Task
 from perception.errors import ModelError
 from perception.evidential import annealing_coefficient, dirichlet_alpha, evidential_mse_loss
 from perception.models import BehaviourModel, LightModel, Model, resize_images
-from perception.registry import create_model, default_config
+from perception.registry import create_model
 
 
 @dataclass(frozen=True)
@@ -223,7 +223,7 @@ def _accuracy(
 
 def _seeded_model(name: str, config: ModelConfig | None, cfg: TrainConfig) -> Model:
     torch.manual_seed(cfg.seed)
-    return create_model(name, config or default_config(name))
+    return create_model(name, config)
 
 
 def train_light_model(

@@ -177,7 +177,9 @@ def _read_one(path: Path) -> pd.DataFrame:
     body = rows[1:]
     for n, row in enumerate(body, start=2):
         if len(row) != len(FINDING_COLUMNS):
-            raise ReportError(f"{path}: record {n} has {len(row)} fields, expected 14")
+            raise ReportError(
+                f"{path}: record {n} has {len(row)} fields, expected {len(FINDING_COLUMNS)}"
+            )
     raw = pd.DataFrame(body, columns=list(FINDING_COLUMNS), dtype=object)
     return _typed(raw, path)
 
@@ -208,7 +210,7 @@ def _typed(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
                 )
             else:
                 out[col] = pd.array(list(raw[col]), dtype="string")
-    except ValueError as err:
+    except (ValueError, OverflowError) as err:  # OverflowError: an int beyond int64
         raise ReportError(f"{path}: column {col!r}: {err}") from err
     return out
 
