@@ -181,6 +181,8 @@ def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> 
             ok = isinstance(value, bool)
         elif isinstance(default, int | float):
             ok = isinstance(value, int | float) and not isinstance(value, bool)
+            if ok and isinstance(default, int) and isinstance(value, float):
+                ok = value.is_integer()  # 2.5 samples is a mistake, not 2
             value = type(default)(value) if ok else value
         else:
             ok = isinstance(value, type(default))

@@ -396,15 +396,7 @@ def _fmt(value: object) -> str:
 
 
 def eval_markdown(table: pd.DataFrame) -> str:
-    cols = list(table.columns)
-    lines = [
-        "# Evaluation against the injected-error manifest",
-        "",
-        "| " + " | ".join(cols) + " |",
-        "|" + "|".join("---" for _ in cols) + "|",
-    ]
-    for rec in table.to_dict("records"):
-        lines.append("| " + " | ".join(_fmt(rec[c]) for c in cols) + " |")
+    lines = ["# Evaluation against the injected-error manifest", "", *_md_table(table)]
     lines += [
         "",
         "tp/fn count errors marked evidence=true; fp counts findings matching no error; "

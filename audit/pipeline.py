@@ -31,6 +31,7 @@ from audit.ingest.tables import (
     Role,
 )
 from audit.signals import build_clusters, build_events, build_facts
+from audit.signals.tracks import frame_period_s
 from datalog import build_findings, frame_verdicts, load_pack, reason
 from datalog.errors import RuleError
 from datalog.findings import Finding
@@ -76,8 +77,12 @@ class AuditResult:
         return list(self.report.findings)
 
     def count_at_or_above(self, severity: str) -> int:
-        floor = _SEVERITY_RANK[Severity(severity)]
-        return sum(1 for f in self.report.findings if _SEVERITY_RANK[f.severity] >= floor)
+        return _count_at_or_above(self.report.findings, severity)
+
+
+def _count_at_or_above(findings: Sequence[Finding], severity: str) -> int:
+    floor = _SEVERITY_RANK[Severity(severity)]
+    return sum(1 for f in findings if _SEVERITY_RANK[f.severity] >= floor)
 
 
 @dataclass
@@ -194,8 +199,6 @@ def _add_offline_light_claims(
     tables: LogTables, cfg: AuditConfig
 ) -> tuple[LogTables, np.ndarray | None]:
     """Run the traffic-light model on the camera; add its claims as `offline/traffic_light`."""
-    from dataclasses import replace
-
     from perception import load_light_model
     from perception.errors import ModelError
 
@@ -234,7 +237,7 @@ def _add_offline_light_claims(
     rows = rows[seen].astype(LIGHT_CLAIM_COLUMNS).reset_index(drop=True)
     claims = dict(tables.light_claims)
     claims[OFFLINE_LIGHT_SOURCE] = rows
-    return replace(tables, light_claims=claims), unc
+    return dataclasses.replace(tables, light_claims=claims), unc
 
 
 def _events(tables: LogTables, cfg: AuditConfig) -> pd.DataFrame:
@@ -275,16 +278,13 @@ def _frames_to_reason(
         hot = uncertainty > threshold
     # an uncertain frame invokes the reasoning around it too: the light is hard to read on
     # this approach, and the behaviour that tells its state spans seconds, not one frame
-    k = round(cfg.invoke.spread_s / _frame_period_s(tables))
+    k = round(cfg.invoke.spread_s / frame_period_s(tables))
     if k > 0 and hot.any():
-        counts = np.convolve(hot.astype(np.int64), np.ones(2 * k + 1, dtype=np.int64), "same")
+        # "full", then centred: "same" returns the kernel's length when it outgrows the log
+        kernel = np.ones(2 * k + 1, dtype=np.int64)
+        counts = np.convolve(hot.astype(np.int64), kernel, "full")[k : k + len(hot)]
         hot = (counts > 0) & ~np.isnan(uncertainty)
     return np.flatnonzero(hot).astype(np.int64)
-
-
-def _frame_period_s(tables: LogTables) -> float:
-    stamps = tables.stamps_ns
-    return float(np.median(np.diff(stamps))) / 1e9 if len(stamps) > 1 else 0.1
 
 
 def _scenes(
@@ -350,16 +350,13 @@ def _summary(
     derivations: Any,
 ) -> dict[str, Any]:
     stats = derivations.stats
-    threshold = _SEVERITY_RANK[Severity(cfg.report.min_severity)]
     summary: dict[str, Any] = dict(summary_counts(findings))
     summary.update(
         {
             "bag": tables.bag,
             "per_rule": dict(Counter(f.rule_id for f in findings)),
             "per_source": dict(Counter(f.source for f in findings)),
-            "findings_at_or_above_threshold": sum(
-                1 for f in findings if _SEVERITY_RANK[f.severity] >= threshold
-            ),
+            "findings_at_or_above_threshold": _count_at_or_above(findings, cfg.report.min_severity),
             "inputs": {
                 "path": str(path),
                 "rule_packs": list(cfg.rules),

@@ -118,7 +118,7 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
                 ) from None
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
     changes["invoke"] = invoke
-    if getattr(args, "workers", None):
+    if getattr(args, "workers", None) is not None:
         if args.workers < 1:
             raise ConfigError("--workers must be at least 1")
         changes["workers"] = args.workers
@@ -154,13 +154,21 @@ class _Progress:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    from reports.errors import ReportError
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    except OSError as err:
+        raise ReportError(f"{path}: cannot write ({err})") from err
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             json.dump(data, fh, indent=2, sort_keys=True)
             fh.write("\n")
         os.replace(tmp, path)
+    except OSError as err:
+        Path(tmp).unlink(missing_ok=True)
+        raise ReportError(f"{path}: cannot write ({err})") from err
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

@@ -24,7 +24,8 @@ def _kind(classification: int) -> BoxKind:
 
 
 def _witness_ids(finding: Finding) -> set[int]:
-    """Track ids named anywhere in the finding's evidence (keys ending in _id or _ids)."""
+    """Track ids in the finding's evidence under keys that name vehicles (track_id(s),
+    vehicle(s), lead, members)."""
     ids: set[int] = set()
 
     def add(value: object) -> None:
@@ -90,13 +91,12 @@ def scene_at(
 ) -> Scene:
     """The scene at the finding's first frame; `region` (4, 2) is an obstacle search region,
     and the view widens to show it."""
-    if region is not None:
-        ego0 = tables.ego.iloc[min(int(finding.first_frame), len(tables.ego) - 1)]
-        reach = np.hypot(region[:, 0] - float(ego0["x_m"]), region[:, 1] - float(ego0["y_m"]))
-        view_half_m = max(view_half_m, min(float(reach.max()) + 5.0, 200.0))
     frame = int(finding.first_frame)
     ego = tables.ego.iloc[min(frame, len(tables.ego) - 1)]
     ex, ey = float(ego["x_m"]), float(ego["y_m"])
+    if region is not None:
+        reach = np.hypot(region[:, 0] - ex, region[:, 1] - ey)
+        view_half_m = max(view_half_m, min(float(reach.max()) + 5.0, 200.0))
     witnesses = _witness_ids(finding)
 
     def near(df: pd.DataFrame) -> pd.DataFrame:

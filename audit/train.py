@@ -21,6 +21,7 @@ from audit.config import SignalConfig
 from audit.errors import ConfigError, IngestError
 from audit.ingest import read_log
 from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
+from audit.signals.tracks import frame_period_s
 from datalog.vocab import PAPER_BEHAVIOURS, LightState
 from perception import Model, default_config, resize_images, save_model
 from perception.config import ModelConfig, Task
@@ -116,8 +117,7 @@ def behaviour_samples(
     by_frame = {f: g.to_numpy() for f, g in poses.groupby("frame")[poses.columns[1:]]}
     tracks = {t: g.sort_values("frame") for t, g in poses.groupby("track_id")}
     areas = [np.asarray(p) for p in tables.junctions["polygon"]]
-    period_s = float(np.median(np.diff(tables.stamps_ns))) / 1e9 if tables.n_frames > 1 else 0.1
-    trail_frames = max(2, round(TRAIL_S / period_s))
+    trail_frames = max(2, round(TRAIL_S / frame_period_s(tables)))
     rasters, labels, groups = [], [], []
     for ev in events[events["behaviour"].isin(names)].itertuples():
         track = tracks.get(int(ev.track_id))

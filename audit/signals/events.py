@@ -92,11 +92,7 @@ def _junction_codes(tracks: pd.DataFrame, cfg: SignalConfig) -> tuple[np.ndarray
     yaw = tracks["yaw_rad"].to_numpy(np.float64)
     run = _run_ids(jid, segment)
     first, last = _run_bounds(run)
-    before = np.where(
-        (first > 0) & (segment[np.maximum(first - 1, 0)] == segment[first]), first - 1, first
-    )
-    nxt = np.minimum(last + 1, len(yaw) - 1)
-    after = np.where((last + 1 < len(yaw)) & (segment[nxt] == segment[last]), nxt, last)
+    before, after = _outer_rows(first, last, segment)
     turn = wrap_rad(yaw[after] - yaw[before])
     limit = np.deg2rad(cfg.turn_min_angle_deg)
     run_code = np.where(
@@ -165,11 +161,7 @@ def _events_from_codes(tracks: pd.DataFrame, code: np.ndarray) -> pd.DataFrame:
     frame = tracks["frame"].to_numpy(np.int64)
     stamp = tracks["stamp_ns"].to_numpy(np.int64)
     tid = tracks["track_id"].to_numpy(np.int64)
-    before = np.where(
-        (first > 0) & (segment[np.maximum(first - 1, 0)] == segment[first]), first - 1, first
-    )
-    nxt = np.minimum(last + 1, len(code) - 1)
-    after = np.where((last + 1 < len(code)) & (segment[nxt] == segment[last]), nxt, last)
+    before, after = _outer_rows(first, last, segment)
     turn = wrap_rad(yaw[after] - yaw[before])
     # the shift against the rows' own mean heading (a neighbour's heading may be mid-change)
     own_turn = wrap_rad(yaw[last] - yaw[first])
@@ -208,6 +200,19 @@ def _run_ids(values: np.ndarray, segment: np.ndarray) -> np.ndarray:
     new = np.ones(len(values), dtype=bool)
     new[1:] = (values[1:] != values[:-1]) | (segment[1:] != segment[:-1])
     return np.cumsum(new) - 1
+
+
+def _outer_rows(
+    first: np.ndarray, last: np.ndarray, segment: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The row before each run and the row after it, where the segment has one (else the
+    run's own first / last row)."""
+    before = np.where(
+        (first > 0) & (segment[np.maximum(first - 1, 0)] == segment[first]), first - 1, first
+    )
+    nxt = np.minimum(last + 1, len(segment) - 1)
+    after = np.where((last + 1 < len(segment)) & (segment[nxt] == segment[last]), nxt, last)
+    return before, after
 
 
 def _run_bounds(run: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

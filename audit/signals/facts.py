@@ -458,9 +458,14 @@ def _cross_flow(
 def _held_frames(cluster: pd.Series, selected: np.ndarray, hold: int) -> np.ndarray:
     """A lane-change cluster's frames, held `hold` frames past its last event: whatever the
     traffic avoided is still there after the last car has swerved."""
+    return _cluster_frames(_held(cluster, hold), selected)
+
+
+def _held(cluster: pd.Series, hold: int) -> pd.Series:
+    """The cluster with its frame range extended `hold` frames past its last event."""
     held = cluster.copy()
     held["last_frame"] = int(cluster["last_frame"]) + hold
-    return _cluster_frames(held, selected)
+    return held
 
 
 def _lane_change_clusters(clusters: pd.DataFrame, selected: np.ndarray, hold: int) -> list[Row]:
@@ -495,20 +500,25 @@ def _claimed_objects_ahead(
             | claims["classification"].isin(BLOCKER_CLASSES)
         ]
         for _, cluster in lane_changes.iterrows():
-            held = cluster.copy()
-            held["last_frame"] = int(cluster["last_frame"]) + hold
-            out += _objects_in_region(obstacle, held, sc, selected, str(source))
+            out += _objects_in_region(obstacle, _held(cluster, hold), sc, selected, str(source))
     return out
+
+
+def _box_in_travel_frame(cluster: pd.Series) -> tuple[float, np.ndarray, np.ndarray]:
+    """The cluster's heading and its location box's 4 corners (along, lateral) in that
+    heading's frame."""
+    heading = float(cluster["heading_rad"])
+    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
+    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
+    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
+    return heading, along, lat
 
 
 def region_corners(cluster: pd.Series, sc: SignalConfig) -> np.ndarray:
     """(4, 2) map-frame corners of the region ahead of a lane-change cluster: its location
     box, extended `region_ahead_m` along its travel direction and `region_margin_m` sideways
     (the region `claimed_object_ahead` searches)."""
-    heading = float(cluster["heading_rad"])
-    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
-    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
-    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
+    heading, along, lat = _box_in_travel_frame(cluster)
     a0, a1 = float(along.min()), float(along.max()) + sc.region_ahead_m
     l0, l1 = float(lat.min()) - sc.region_margin_m, float(lat.max()) + sc.region_margin_m
     a = np.array([a0, a1, a1, a0])
@@ -519,10 +529,7 @@ def region_corners(cluster: pd.Series, sc: SignalConfig) -> np.ndarray:
 
 def _region_far_end(cluster: pd.Series, sc: SignalConfig) -> tuple[float, float]:
     """Map point at the far end of the region ahead of a cluster, on its centre line."""
-    heading = float(cluster["heading_rad"])
-    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
-    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
-    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
+    heading, along, lat = _box_in_travel_frame(cluster)
     a, b = float(along.max()) + sc.region_ahead_m, float(lat.mean())
     return (
         a * np.cos(heading) - b * np.sin(heading),
@@ -554,10 +561,7 @@ def _objects_in_region(
     in_range = (f >= cluster["first_frame"]) & (f <= cluster["last_frame"])
     in_range[in_range] = selected[f[in_range]]
     rows = claims[in_range]
-    heading = float(cluster["heading_rad"])
-    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
-    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
-    box_along, box_lat = to_local(corners_x, corners_y, np.full(4, heading))
+    heading, box_along, box_lat = _box_in_travel_frame(cluster)
     along, lat = to_local(
         rows["x_m"].to_numpy(np.float64),
         rows["y_m"].to_numpy(np.float64),
