@@ -297,9 +297,7 @@ def _setup_eval(p: argparse.ArgumentParser) -> None:
 
 
 def _manifest_for(log: Path, given: Sequence[Path], index: int) -> Path:
-    if given:
-        if len(given) != 1 and len(given) <= index:
-            raise ConfigError("give one --manifest per LOG, or none")
+    if given:  # one for every log, or one per log (counted in eval_cmd)
         return given[0] if len(given) == 1 else given[index]
     name = log.name
     for suffix in (".bag", ".mcap", ".db3"):
@@ -315,18 +313,24 @@ def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
-    from audit.pipeline import audit_bag, write_options
+    from audit.pipeline import audit_bag, output_names, write_options
     from reports import write_reports
 
     cfg = build_config(args)
+    if len(args.manifest) > 1 and len(args.manifest) != len(args.logs):
+        raise ConfigError(
+            f"give one --manifest per LOG ({len(args.logs)}), or one for all, or none"
+        )
     progress = _Progress(len(args.logs), args.quiet)
     tables = []
     frame_rows: list[dict[str, Any]] = []
     unc_rows: list[dict[str, Any]] = []
-    for i, log in enumerate(args.logs):
-        manifest = read_manifest(_manifest_for(log, args.manifest, i))
+    manifests = [
+        read_manifest(_manifest_for(log, args.manifest, i)) for i, log in enumerate(args.logs)
+    ]
+    for log, name, manifest in zip(args.logs, output_names(args.logs), manifests):
         progress.start(log)
-        result = audit_bag(log, cfg, progress)
+        result = audit_bag(log, cfg, progress, bag_name=name)
         write_reports(args.out, result.report, options=write_options(cfg))
         table = score_incidents(
             result.findings, manifest, tolerance_frames=args.tolerance_frames, packs=cfg.rules
