@@ -276,6 +276,23 @@ def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> 
         )
 
 
+def _borrowed_evidence(
+    name: str, where: str, head: Mapping[str, Any], evidence: EvidenceFn | None
+) -> EvidenceFn | None:
+    """`[pack] evidence = "traffic_light"`: use that built-in pack's evidence function."""
+    borrow = head.get("evidence")
+    if borrow is None:
+        return evidence
+    entry = _entries().get(borrow) if isinstance(borrow, str) else None
+    if entry is None or entry.evidence is None:
+        known = sorted(n for n, e in _entries().items() if e.evidence)
+        raise RuleError(
+            f"pack {name}, {where} [pack]: evidence = {borrow!r} is no pack with an evidence "
+            f"function; known: {', '.join(known)}"
+        )
+    return entry.evidence
+
+
 def _load(
     name: str,
     dl_path: Path,
@@ -294,9 +311,10 @@ def _load(
     head = _table(meta, "pack", where)
     _known_keys(
         head,
-        {"name", "description", "requires", "inferred", "text_fields"},
+        {"name", "description", "requires", "inferred", "text_fields", "evidence"},
         f"pack {name}, {where} [pack]",
     )
+    evidence = _borrowed_evidence(name, where, head, evidence)
     requires = _strs(head, "requires", f"pack {name}, {where} [pack]")
     for pred in requires:
         if pred not in SIGNALS:
@@ -312,6 +330,13 @@ def _load(
     signal_args = {n: p.args for n, p in SIGNALS.items()}
     arities = lint_program(name, dl_path.name, rules, signal_args, set(requires))
     text_fields = _strs(head, "text_fields", f"pack {name}, {where} [pack]")
+    if evidence is None and set(text_fields) - GENERIC_FIELDS:
+        lenders = ", ".join(sorted(n for n, e in _entries().items() if e.evidence))
+        raise RuleError(
+            f"pack {name}, {where}: text_fields {sorted(set(text_fields) - GENERIC_FIELDS)} "
+            "need an evidence function; a user pack can borrow a built-in one with "
+            f"[pack] evidence = NAME ({lenders})"
+        )
     allowed = set(text_fields) | GENERIC_FIELDS
     at = f"pack {name}, {where}"
     subrules = tuple(_subrule(name, where, s, allowed) for s in _tables(meta, "subrules", at))

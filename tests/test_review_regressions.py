@@ -45,3 +45,19 @@ def test_an_integer_beyond_int64_in_findings_csv_is_a_report_error(tmp_path: Pat
     (tmp_path / "findings.csv").write_text(f"{header}\n{row}\n", encoding="utf-8")
     with pytest.raises(ReportError, match=r"findings\.csv"):
         load(tmp_path)
+
+
+def test_a_user_copy_of_a_builtin_pack_borrows_its_evidence(tmp_path: Path) -> None:
+    from datalog.registry import PACK_DIR
+
+    dl = tmp_path / "my_lights.dl"
+    dl.write_text((PACK_DIR / "traffic_light.dl").read_text())
+    toml = (PACK_DIR / "traffic_light.toml").read_text()
+    toml = toml.replace('name = "traffic_light"', 'name = "my_lights"')
+    toml = toml.replace('id = "traffic_light.', 'id = "my_lights.')
+    (tmp_path / "my_lights.toml").write_text(toml)
+    with pytest.raises(RuleError, match=r"evidence = NAME"):
+        load_pack(dl)  # its text fields would stay unfilled
+    borrowed = toml.replace('name = "my_lights"', 'name = "my_lights"\nevidence = "traffic_light"')
+    (tmp_path / "my_lights.toml").write_text(borrowed)
+    assert load_pack(dl).evidence is load_pack("traffic_light").evidence
