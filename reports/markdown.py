@@ -137,7 +137,7 @@ def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> lis
     lines = [
         f"### {n}. `{f.rule_id}` on `{f.source}`",
         "",
-        f"- frames: {f.first_frame}–{f.last_frame} ({f.frames} frames)",
+        f"- frames: {f.first_frame}–{f.last_frame} ({f.frames} {_plural(f.frames, 'frame')})",
         f"- time: {_seconds(f.start_ns)} – {_seconds(f.end_ns)} (stamp_ns {f.start_ns}–{f.end_ns})",
         f"- claimed: {_code(f.claimed)}, inferred: {_code(f.inferred)}",
         f"- confidence: {f.confidence:.2f}, severity: {f.severity}",
@@ -194,3 +194,7 @@ def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> li
         lines += _incident(i, f, pictures.get(i), _missing_picture_note(i, options))
     write_text(folder / REPORT_MD, "\n".join(lines))
     return [Path(REPORT_MD), *written]
+
+
+def _plural(n: int, word: str) -> str:
+    return word if n == 1 else f"{word}s"
