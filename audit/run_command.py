@@ -129,28 +129,49 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
 
 
 class _Progress:
-    """One line per stage on stderr, a bar over many logs (tqdm) when stderr is a terminal."""
+    """Progress on stderr: a tqdm bar over the logs when stderr is a terminal, else one line
+    per stage (what a nightly job's log file wants). `quiet` silences both."""
 
     def __init__(self, total: int, quiet: bool) -> None:
+        from tqdm import tqdm
+
         self.quiet = quiet
         self.total = total
         self.index = 0
         self.name = ""
         self.t0 = time.perf_counter()
+        self.bar = tqdm(
+            total=total,
+            unit="log",
+            file=sys.stderr,
+            disable=quiet or not sys.stderr.isatty(),
+            dynamic_ncols=True,
+        )
 
     def start(self, path: Path) -> None:
+        if self.index:
+            self.bar.update(1)
         self.index += 1
         self.name = path.name
         self.t0 = time.perf_counter()
 
     def __call__(self, stage: str) -> None:
-        if not self.quiet:
-            print(
-                f"[{self.index}/{self.total}] {self.name}: {stage} "
-                f"({time.perf_counter() - self.t0:.1f} s)",
-                file=sys.stderr,
-                flush=True,
-            )
+        if self.quiet:
+            return
+        if not self.bar.disable:
+            self.bar.set_postfix_str(f"{self.name}: {stage}")
+            return
+        print(
+            f"[{self.index}/{self.total}] {self.name}: {stage} "
+            f"({time.perf_counter() - self.t0:.1f} s)",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def close(self) -> None:
+        if self.index:
+            self.bar.update(1)
+        self.bar.close()
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
@@ -180,7 +201,11 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
-    outcomes = run_audit(logs, cfg, args.out, _Progress(len(logs), args.quiet))
+    progress = _Progress(len(logs), args.quiet)
+    try:
+        outcomes = run_audit(logs, cfg, args.out, progress)
+    finally:
+        progress.close()
     bags: list[dict[str, Any]] = []
     failed = with_findings = 0
     for outcome in outcomes:
@@ -341,6 +366,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
             rows, unc = _frame_eval(log, cfg, result, progress)
             frame_rows += rows
             unc_rows.append(unc)
+    progress.close()
     full = pd.concat(tables, ignore_index=True)
     full = pd.concat([full, total_rows(full)], ignore_index=True)
     write_eval(args.out, full)
