@@ -93,6 +93,16 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
+def _ensure_out(out: Path) -> None:
+    """Create the output folder up front: an unwritable --out is one error, before any work."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--out {out}: cannot create the output folder ({err.strerror})") from err
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"--out {out}: the output folder is not writable")
+
+
 def build_config(args: argparse.Namespace) -> AuditConfig:
     """The config file, then the command-line options on top."""
     cfg = load_config(getattr(args, "config", None))
@@ -201,6 +211,7 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
+    _ensure_out(args.out)
     progress = _Progress(len(logs), args.quiet)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress)
@@ -346,6 +357,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
         raise ConfigError(
             f"give one --manifest per LOG ({len(args.logs)}), or one for all, or none"
         )
+    _ensure_out(args.out)
     progress = _Progress(len(args.logs), args.quiet)
     tables = []
     frame_rows: list[dict[str, Any]] = []

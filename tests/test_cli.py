@@ -182,3 +182,14 @@ def test_identity_a_clean_log_gives_no_findings_at_all(name: str, tmp_path: Path
     assert run["bags"][0]["findings"] == 0
     folder = tmp_path / run["bags"][0]["bag"]
     assert (folder / "findings.csv").read_text().count("\n") == 1  # the header only
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert main([str(SAMPLES / "clean_grid.bag"), "--out", str(blocker / "sub"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err)
+    assert "--out" in err
