@@ -241,6 +241,8 @@ def _describe(
         parts += ["--out", str(out)]
     parts += ["--epochs", str(train.epochs), "--anneal-epochs", str(train.anneal_epochs)]
     parts += ["--seed", str(train.seed), "--stride", str(stride)]
+    if train.ood_weight > 0:
+        parts += ["--ood-weight", str(train.ood_weight)]
     return shlex.join(parts)
 
 
@@ -264,6 +266,13 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--stride", type=int, default=1, help="use every Nth camera frame")
     p.add_argument(
+        "--ood-weight",
+        type=float,
+        default=TrainConfig.ood_weight,
+        help="traffic-light models: weight of the zero-evidence loss on corrupted copies of "
+        "the training images (outlier exposure; default %(default)s, off)",
+    )
+    p.add_argument(
         "--threads", type=int, default=TrainConfig.threads, help="torch CPU threads (default 2)"
     )
 
@@ -271,6 +280,8 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 def run_train(args: argparse.Namespace) -> int:
     if min(args.epochs, args.batch, args.stride, args.threads) < 1:
         raise ConfigError("audit train: --epochs, --batch, --stride and --threads must be >= 1")
+    if args.ood_weight < 0:
+        raise ConfigError(f"audit train: --ood-weight must be >= 0, got {args.ood_weight}")
     train = TrainConfig(
         epochs=args.epochs,
         seed=args.seed,
@@ -278,6 +289,7 @@ def run_train(args: argparse.Namespace) -> int:
         lr=args.lr,
         anneal_epochs=args.anneal_epochs,
         threads=args.threads,
+        ood_weight=args.ood_weight,
     )
     train_command(args.model, args.bags, args.out, train=train, stride=args.stride)
     return 0

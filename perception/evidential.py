@@ -67,3 +67,12 @@ def evidential_mse_loss(alpha: Tensor, target_onehot: Tensor, kl_weight: float) 
     alpha_tilde = target_onehot + (1.0 - target_onehot) * alpha
     kl = kl_to_uniform(alpha_tilde)
     return (error + variance + kl_weight * kl).mean()
+
+
+def zero_evidence_loss(alpha: Tensor) -> Tensor:
+    """Mean KL(Dir(alpha) || Dir(1)) over the batch: the target of an out-of-distribution sample.
+
+    Minimised at alpha = 1 (no evidence for any class), where p is uniform, the aleatoric
+    uncertainty is -1/C and the epistemic one is 1 (outlier exposure for evidential nets).
+    """
+    return kl_to_uniform(alpha).mean()

@@ -11,13 +11,19 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch import Tensor
 
 from perception.config import ModelConfig, Task
 from perception.errors import ModelError
-from perception.evidential import annealing_coefficient, dirichlet_alpha, evidential_mse_loss
+from perception.evidential import (
+    annealing_coefficient,
+    dirichlet_alpha,
+    evidential_mse_loss,
+    zero_evidence_loss,
+)
 from perception.models import BehaviourModel, LightModel, Model, resize_images
 from perception.registry import create_model
 
@@ -33,6 +39,10 @@ class TrainConfig:
     seed: int = 0
     threads: int = 2
     hflip: bool = True  # mirror augmentation; never for behaviour (it swaps left and right)
+    # Outlier exposure (traffic-light models only): each batch also carries corrupted copies
+    # of half its images (`corrupt_images`) whose target is zero evidence, weighted by this.
+    # 0 trains exactly as before.
+    ood_weight: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -119,6 +129,52 @@ def _label_indices(labels: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
     return idx
 
 
+Corruption = Callable[[np.ndarray, np.random.Generator], np.ndarray]
+
+
+def _darken_noisy(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    gain = rng.uniform(0.06, 0.35)
+    gamma = rng.uniform(1.0, 1.8)  # crushes the shadows further, as a cheap sensor would
+    dark = 255.0 * (img / 255.0) ** gamma * gain
+    return dark + rng.normal(0.0, rng.uniform(3.0, 14.0), img.shape)
+
+
+def _haze(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    veil = rng.uniform(0.5, 0.9)
+    colour = rng.uniform(140.0, 235.0) + rng.uniform(-12.0, 12.0, 3)
+    return img * (1.0 - veil) + colour * veil
+
+
+def _blur(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    sigma_px = rng.uniform(2.5, 6.0)
+    return np.asarray(cv2.GaussianBlur(img, (0, 0), sigma_px), dtype=np.float64)
+
+
+def _colour_cast(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    gains = rng.uniform(0.3, 1.7, 3) * rng.uniform(0.4, 1.0)
+    return img * gains
+
+
+CORRUPTIONS: tuple[Corruption, ...] = (_darken_noisy, _haze, _blur, _colour_cast)
+
+
+def corrupt_images(images: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Generic degradations of uint8 images (n, h, w, 3): one of `CORRUPTIONS` per image, and
+    half the time a second one on top, so that combinations (dark and tinted) are seen too.
+
+    Deliberately not the simulator's weather: the model must learn "degraded means unsure",
+    not the look of one renderer's rain or night.
+    """
+    out = np.empty_like(images)
+    for i, img in enumerate(images):
+        picks = rng.choice(len(CORRUPTIONS), size=1 + int(rng.random() < 0.5), replace=False)
+        x = img.astype(np.float64)
+        for k in picks:
+            x = CORRUPTIONS[int(k)](x, rng)
+        out[i] = np.clip(x, 0.0, 255.0).round().astype(np.uint8)
+    return out
+
+
 def _augment(x: Tensor, gen: torch.Generator) -> Tensor:
     flip = torch.rand(len(x), generator=gen) < 0.5
     x = x.clone()
@@ -147,7 +203,12 @@ def _fit(
     sched = torch.optim.lr_scheduler.OneCycleLR(
         opt, max_lr=cfg.lr, total_steps=cfg.epochs * max(1, -(-len(train_idx) // cfg.batch))
     )
-    hflip = cfg.hflip and model.config.task is Task.TRAFFIC_LIGHT
+    is_light = model.config.task is Task.TRAFFIC_LIGHT
+    hflip = cfg.hflip and is_light
+    if cfg.ood_weight < 0:
+        raise ModelError(f"model {model.name}: ood_weight must be >= 0, got {cfg.ood_weight}")
+    ood = cfg.ood_weight > 0 and is_light
+    ood_rng = np.random.default_rng([cfg.seed, 0x00D])
     best_acc, best_epoch, best_state = -1.0, 0, copy.deepcopy(model.net.state_dict())
     history: list[EpochStats] = []
     for epoch in range(1, cfg.epochs + 1):
@@ -160,14 +221,21 @@ def _fit(
             x = model.to_tensor(inputs[idx])
             if hflip:
                 x = _augment(x, gen)
-            loss = evidential_mse_loss(dirichlet_alpha(model.net(x)), onehot[idx], kl_weight)
+            if ood:
+                loss = _loss_with_outliers(
+                    model, x, inputs[idx], onehot[idx], kl_weight, cfg, ood_rng
+                )
+            else:
+                loss = evidential_mse_loss(dirichlet_alpha(model.net(x)), onehot[idx], kl_weight)
             opt.zero_grad(set_to_none=True)
             torch.autograd.backward(loss)
             opt.step()
             sched.step()
             total += float(loss.detach()) * len(idx)
             seen += len(idx)
-        recalibrate_batchnorm(model, inputs, train_idx, cfg.batch)
+        recalibrate_batchnorm(
+            model, inputs, train_idx, cfg.batch, corrupt=_seeded_corruption(cfg) if ood else None
+        )
         acc = _accuracy(model, inputs, y, val_idx, cfg.batch)
         stats = EpochStats(epoch, cfg.epochs, total / max(seen, 1), acc, kl_weight)
         history.append(stats)
@@ -191,11 +259,43 @@ def _fit(
     )
 
 
-def recalibrate_batchnorm(model: Model, inputs: np.ndarray, idx: np.ndarray, batch: int) -> None:
+def _loss_with_outliers(
+    model: Model,
+    x: Tensor,
+    raw: np.ndarray,
+    target: Tensor,
+    kl_weight: float,
+    cfg: TrainConfig,
+    rng: np.random.Generator,
+) -> Tensor:
+    """The evidential loss on the batch plus `ood_weight` times the zero-evidence loss on
+    corrupted copies of its first half. One forward pass for both, so that BatchNorm sees
+    the same mixture here as in `recalibrate_batchnorm` and at no point normalises a batch
+    of dark images by their own statistics (which would make them look ordinary)."""
+    outliers = model.to_tensor(corrupt_images(raw[: max(1, len(raw) // 2)], rng))
+    alpha = dirichlet_alpha(model.net(torch.cat([x, outliers])))
+    clean = evidential_mse_loss(alpha[: len(x)], target, kl_weight)
+    return clean + cfg.ood_weight * zero_evidence_loss(alpha[len(x) :])
+
+
+def _seeded_corruption(cfg: TrainConfig) -> Callable[[np.ndarray], np.ndarray]:
+    rng = np.random.default_rng([cfg.seed, 0xB17])  # the same corrupted copies every epoch
+    return lambda images: corrupt_images(images[: max(1, len(images) // 2)], rng)
+
+
+def recalibrate_batchnorm(
+    model: Model,
+    inputs: np.ndarray,
+    idx: np.ndarray,
+    batch: int,
+    *,
+    corrupt: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> None:
     """Recompute every BatchNorm's running statistics as exact averages over `inputs[idx]`.
 
     The running averages lag behind weights that move fast (one-cycle learning rate, few
     steps); on sparse rasters the lag alone drops eval-mode accuracy from 100 % to chance.
+    With `corrupt`, each batch is joined by its corrupted images, the mixture trained on.
     """
     norms = [m for m in model.net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
     if not norms or not len(idx):
@@ -207,7 +307,10 @@ def recalibrate_batchnorm(model: Model, inputs: np.ndarray, idx: np.ndarray, bat
     model.net.train()
     with torch.no_grad():
         for start in range(0, len(idx), batch):
-            model.net(model.to_tensor(inputs[idx[start : start + batch]]))
+            part = inputs[idx[start : start + batch]]
+            if corrupt is not None:
+                part = np.concatenate([part, corrupt(part)])
+            model.net(model.to_tensor(part))
     for m, momentum in zip(norms, momenta):
         m.momentum = momentum
     model.net.eval()
