@@ -23,8 +23,6 @@ for the paper's Tables 1 and 3 (baseline: the claim; hybrid: the corrected value
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
@@ -34,6 +32,7 @@ from typing import TypeAlias
 import numpy as np
 import pandas as pd
 
+from audit.atomic import write_text_atomic
 from audit.errors import EvaluationError
 from datalog.findings import Finding, FrameVerdict
 from datalog.vocab import LightState
@@ -407,25 +406,14 @@ def eval_markdown(table: pd.DataFrame) -> str:
     return "\n".join(lines)
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_eval(out_dir: str | Path, table: pd.DataFrame) -> list[Path]:
     """eval.csv and eval.md in `out_dir`, each written to a temporary name and renamed."""
     out = Path(out_dir)
     paths = [out / EVAL_CSV, out / EVAL_MD]
     try:
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(paths[0], table.to_csv(index=False, lineterminator="\n"))
-        _atomic_write(paths[1], eval_markdown(table))
+        write_text_atomic(paths[0], table.to_csv(index=False, lineterminator="\n"))
+        write_text_atomic(paths[1], eval_markdown(table))
     except OSError as err:
         raise EvaluationError(f"{out}: cannot write the evaluation ({err})") from err
     return paths
@@ -572,8 +560,8 @@ def write_frame_eval(
     paths = [out / FRAME_EVAL_CSV, out / FRAME_EVAL_MD]
     try:
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(paths[0], table.to_csv(index=False, lineterminator="\n"))
-        _atomic_write(paths[1], "\n".join(text))
+        write_text_atomic(paths[0], table.to_csv(index=False, lineterminator="\n"))
+        write_text_atomic(paths[1], "\n".join(text))
     except OSError as err:
         raise EvaluationError(f"{out}: cannot write the evaluation ({err})") from err
     return paths

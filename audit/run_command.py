@@ -7,7 +7,6 @@ import dataclasses
 import json
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -185,24 +184,14 @@ class _Progress:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
+    from audit.atomic import write_text_atomic
     from reports.errors import ReportError
 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+        write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
     except OSError as err:
         raise ReportError(f"{path}: cannot write ({err})") from err
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2, sort_keys=True)
-            fh.write("\n")
-        os.replace(tmp, path)
-    except OSError as err:
-        Path(tmp).unlink(missing_ok=True)
-        raise ReportError(f"{path}: cannot write ({err})") from err
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)

@@ -24,7 +24,7 @@ a new event.
 from __future__ import annotations
 
 import csv
-import os
+import io
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from audit.atomic import write_text_atomic
 from audit.errors import SimulationError
 from audit.sim.world import CLS_CAR, CLS_TRUCK, Trace
 from datalog.vocab import PAPER_BEHAVIOURS, Behaviour
@@ -140,15 +141,13 @@ def _frame_labels(lanes: Sequence[str], directions: dict[str, str]) -> list[Beha
 
 def write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
     """A CSV written to a temporary name, then renamed; never left half-written."""
-    tmp = path.with_name(f".{path.name}.partial")
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf)
+    w.writerow(header)
+    w.writerows(rows)
     try:
-        with tmp.open("w", newline="", encoding="utf-8") as fh:
-            w = csv.writer(fh)
-            w.writerow(header)
-            w.writerows(rows)
-        os.replace(tmp, path)
+        write_text_atomic(path, buf.getvalue())
     except OSError as err:
-        tmp.unlink(missing_ok=True)
         raise SimulationError(f"{path}: cannot write ({err})") from err
     return path
 
