@@ -107,6 +107,7 @@ class PerceptionConfig:
     behaviour_source: str = "trajectory"  # "trajectory" | "model"
     behaviour_model: str = "behaviour_resnext"
     batch: int = 64
+    weights_dir: str = ""  # folder of `audit train --out`; empty: the shipped perception/weights
 
 
 @dataclass(frozen=True)

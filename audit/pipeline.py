@@ -208,9 +208,9 @@ def _add_offline_light_claims(
             "camera_compressed), which this log lacks"
         )
     try:
-        model = load_light_model(cfg.perception.light_model)
+        model = load_light_model(cfg.perception.light_model, _weights_dir(cfg))
     except ModelError as err:
-        raise ConfigError(str(err)) from err
+        raise ConfigError(_model_error(err, cfg)) from err
     n = tables.n_frames
     prob_red = np.full(n, np.nan)
     unc = np.full(n, np.nan)
@@ -249,10 +249,20 @@ def _events(tables: LogTables, cfg: AuditConfig) -> pd.DataFrame:
     from perception.errors import ModelError
 
     try:
-        model = load_behaviour_model(cfg.perception.behaviour_model)
+        model = load_behaviour_model(cfg.perception.behaviour_model, _weights_dir(cfg))
     except ModelError as err:
-        raise ConfigError(str(err)) from err
+        raise ConfigError(_model_error(err, cfg)) from err
     return model_events(tables, cfg, model)
+
+
+def _weights_dir(cfg: AuditConfig) -> Path | None:
+    return Path(cfg.perception.weights_dir) if cfg.perception.weights_dir else None
+
+
+def _model_error(err: Exception, cfg: AuditConfig) -> str:
+    if not cfg.perception.weights_dir:
+        return str(err)
+    return f"{err} (from [perception] weights_dir; write a model there with `audit train --out`)"
 
 
 def uncertainty_threshold(uncertainty: np.ndarray, cfg: AuditConfig) -> float:

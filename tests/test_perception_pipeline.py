@@ -1,0 +1,87 @@
+"""End to end through the perception path: the shipped light model on a sample bag's camera,
+its claims audited as `offline/traffic_light`, both invocation modes, and the frame tables."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from audit.cli import main
+from perception.registry import WEIGHTS_DIR
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
+BAG = SAMPLES / "clean_grid.bag"
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("eval")
+    args = [str(BAG), "--perception", "--invoke", "uncertainty", "--out", str(out), "--quiet"]
+    assert main(["eval", *args]) == 0
+    return out
+
+
+def test_offline_claims_are_audited_like_any_source(evaluated: Path) -> None:
+    summary = json.loads((evaluated / "clean_grid" / "summary.json").read_text())
+    assert "offline/traffic_light" in summary["inputs"]["claim_sources"]
+    assert summary["inputs"]["perception"] is True
+    frames = pd.read_csv(evaluated / "clean_grid" / "frames.csv")
+    offline = frames[frames["source"] == "offline/traffic_light"]
+    assert len(offline) > 0
+    assert set(offline["claimed"]) <= {"red", "green"}  # the model's binary claim
+
+
+def test_frame_tables_have_both_modes_and_all_three_systems(evaluated: Path) -> None:
+    table = pd.read_csv(evaluated / "eval_frames.csv")
+    assert sorted(zip(table["invoke"], table["system"], strict=True)) == sorted(
+        (m, s) for m in ("always", "uncertainty") for s in ("baseline", "logic", "hybrid")
+    )
+    by = table.set_index(["invoke", "system"])
+    n = int(by.loc[("always", "baseline"), "frames"])
+    assert by.loc[("always", "baseline"), "share_reasoned"] == 1.0
+    reasoned = int(by.loc[("uncertainty", "hybrid"), "frames_reasoned"])
+    assert 0 < reasoned < n
+    assert by.loc[("uncertainty", "hybrid"), "share_reasoned"] == pytest.approx(reasoned / n)
+    # the baseline does not depend on the mode; the hybrid only ever corrects it here
+    assert by.loc[("always", "baseline"), "f1"] == by.loc[("uncertainty", "baseline"), "f1"]
+    assert by.loc[("always", "hybrid"), "f1"] >= by.loc[("always", "baseline"), "f1"]
+    summary = json.loads((evaluated / "clean_grid" / "summary.json").read_text())
+    assert summary["frames_reasoned"] == reasoned
+    text = (evaluated / "eval_frames.md").read_text()
+    assert "mean_when_wrong" in text and "gain_kept" in text
+
+
+def test_a_threshold_above_every_uncertainty_reasons_on_no_frame(tmp_path: Path) -> None:
+    args = [str(BAG), "--perception", "--invoke", "uncertainty", "--threshold", "0.5"]
+    assert main(["eval", *args, "--out", str(tmp_path), "--quiet"]) == 0
+    by = pd.read_csv(tmp_path / "eval_frames.csv").set_index(["invoke", "system"])
+    assert by.loc[("uncertainty", "hybrid"), "frames_reasoned"] == 0  # aleatoric <= -0.5
+    assert by.loc[("uncertainty", "hybrid"), "f1"] == by.loc[("uncertainty", "baseline"), "f1"]
+
+
+def test_weights_dir_runs_weights_from_another_folder(evaluated: Path, tmp_path: Path) -> None:
+    mine = tmp_path / "weights"
+    mine.mkdir()
+    for suffix in (".json", ".pt"):
+        shutil.copy(WEIGHTS_DIR / f"tl_evidential{suffix}", mine)
+    config = tmp_path / "audit.toml"
+    config.write_text(f'[perception]\nweights_dir = "{mine}"\n')
+    args = [str(BAG), "--perception", "--invoke", "uncertainty", "--config", str(config)]
+    assert main(["eval", *args, "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    ours = pd.read_csv(tmp_path / "out" / "eval_frames.csv")
+    pd.testing.assert_frame_equal(ours, pd.read_csv(evaluated / "eval_frames.csv"))
+
+
+def test_weights_dir_without_the_model_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = tmp_path / "audit.toml"
+    config.write_text(f'[perception]\nweights_dir = "{tmp_path / "nowhere"}"\n')
+    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "nowhere" in err and "Traceback" not in err
