@@ -93,9 +93,10 @@ class ClusterConfig:
 @dataclass(frozen=True)
 class InvokeConfig:
     mode: str = "always"  # "always" | "uncertainty"
-    threshold: str = "dynamic"  # "dynamic" | "static"
+    threshold: str = "dynamic"  # "dynamic" | "static" | "calibrated"
     static_threshold: float = 0.4
     dynamic_fraction: float = 1.0  # threshold = fraction * mean uncertainty over the bag
+    calibrated_quantile: float = 0.95  # "calibrated": this quantile on the model's validation
     spread_s: float = 0.0  # an uncertain frame also invokes the frames this close to it
     uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic"
 
@@ -145,11 +146,14 @@ _SECTIONS: dict[str, type] = {
 }
 _CHOICES = {
     ("invoke", "mode"): ("always", "uncertainty"),
-    ("invoke", "threshold"): ("dynamic", "static"),
+    ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
     ("invoke", "uncertainty"): ("aleatoric", "epistemic"),
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
 }
+
+
+_RANGES = {("invoke", "calibrated_quantile"): (0.0, 1.0)}
 
 
 def parse_topic_overrides(items: list[str] | tuple[str, ...]) -> dict[Role, str]:
@@ -189,6 +193,9 @@ def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> 
             ok = isinstance(value, type(default))
         if not ok:
             raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
+        bounds = _RANGES.get((section, key))
+        if bounds and not bounds[0] <= value <= bounds[1]:
+            raise ConfigError(f"{where}.{key}: {value!r} is not in [{bounds[0]}, {bounds[1]}]")
         choices = _CHOICES.get((section, key))
         if choices and value not in choices:
             raise ConfigError(f"{where}.{key}: {value!r} is not one of {', '.join(choices)}")

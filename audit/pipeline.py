@@ -113,12 +113,13 @@ def audit_bag(
     clock.lap("ingest")
 
     uncertainty: np.ndarray | None = None
+    threshold: float | None = None
     if cfg.perception.enabled:
         say("perception")
-        tables, uncertainty = _add_offline_light_claims(tables, cfg)
+        tables, uncertainty, threshold = _add_offline_light_claims(tables, cfg)
         clock.lap("perception")
 
-    frames = _frames_to_reason(tables, cfg, uncertainty)
+    frames = _frames_to_reason(tables, cfg, uncertainty, threshold)
 
     say("events and clusters")
     events = _events(tables, cfg)
@@ -158,7 +159,7 @@ def audit_bag(
         timings_s=dict(clock.laps),
         frames_reasoned=n_reasoned,
         n_frames=tables.n_frames,
-        light_eval=_light_eval_data(tables, cfg, uncertainty),
+        light_eval=_light_eval_data(tables, uncertainty, threshold),
     )
 
 
@@ -172,10 +173,9 @@ def _per_frame_states(claims: pd.DataFrame | None, n: int) -> pd.Series | None:
 
 
 def _light_eval_data(
-    tables: LogTables, cfg: AuditConfig, uncertainty: np.ndarray | None
+    tables: LogTables, uncertainty: np.ndarray | None, threshold: float | None
 ) -> LightEvalData:
     n = tables.n_frames
-    threshold = uncertainty_threshold(uncertainty, cfg) if uncertainty is not None else None
     return LightEvalData(
         truth=_per_frame_states(tables.truth_light, n),
         offline=_per_frame_states(tables.light_claims.get(OFFLINE_LIGHT_SOURCE), n),
@@ -197,9 +197,13 @@ def _load_pack(name: str, cfg: AuditConfig) -> Any:
 
 def _add_offline_light_claims(
     tables: LogTables, cfg: AuditConfig
-) -> tuple[LogTables, np.ndarray | None]:
-    """Run the traffic-light model on the camera; add its claims as `offline/traffic_light`."""
-    from perception import load_light_model
+) -> tuple[LogTables, np.ndarray, float]:
+    """Run the traffic-light model on the camera; add its claims as `offline/traffic_light`.
+
+    Returns the tables, the per-frame uncertainty (NaN where no light governs) and the
+    invocation threshold on it.
+    """
+    from perception import calibrated_threshold, load_light_model
     from perception.errors import ModelError
 
     if tables.camera is None or len(tables.camera) == 0:
@@ -237,7 +241,15 @@ def _add_offline_light_claims(
     rows = rows[seen].astype(LIGHT_CLAIM_COLUMNS).reset_index(drop=True)
     claims = dict(tables.light_claims)
     claims[OFFLINE_LIGHT_SOURCE] = rows
-    return dataclasses.replace(tables, light_claims=claims), unc
+    calibrated = None
+    if cfg.invoke.threshold == "calibrated":
+        try:
+            quantile = cfg.invoke.calibrated_quantile
+            calibrated = calibrated_threshold(model.config, key, quantile)
+        except ModelError as err:
+            raise ConfigError(f"[invoke] threshold = 'calibrated': {err}") from err
+    threshold = uncertainty_threshold(unc, cfg, calibrated)
+    return dataclasses.replace(tables, light_claims=claims), unc, threshold
 
 
 def _events(tables: LogTables, cfg: AuditConfig) -> pd.DataFrame:
@@ -265,16 +277,26 @@ def _model_error(err: Exception, cfg: AuditConfig) -> str:
     return f"{err} (from [perception] weights_dir; write a model there with `audit train --out`)"
 
 
-def uncertainty_threshold(uncertainty: np.ndarray, cfg: AuditConfig) -> float:
-    """The static threshold, or a fraction of the mean uncertainty over the bag (the paper)."""
+def uncertainty_threshold(
+    uncertainty: np.ndarray, cfg: AuditConfig, calibrated: float | None = None
+) -> float:
+    """The static threshold, the model's calibrated one (read from its config by the caller),
+    or a fraction of the mean uncertainty over the bag (the paper's dynamic threshold)."""
     if cfg.invoke.threshold == "static":
         return cfg.invoke.static_threshold
+    if cfg.invoke.threshold == "calibrated":
+        if calibrated is None:
+            raise ConfigError("[invoke] threshold = 'calibrated' needs the model's calibration")
+        return calibrated
     valid = uncertainty[~np.isnan(uncertainty)]
     return float(cfg.invoke.dynamic_fraction * valid.mean()) if valid.size else np.inf
 
 
 def _frames_to_reason(
-    tables: LogTables, cfg: AuditConfig, uncertainty: np.ndarray | None
+    tables: LogTables,
+    cfg: AuditConfig,
+    uncertainty: np.ndarray | None,
+    threshold: float | None = None,
 ) -> np.ndarray | None:
     if cfg.invoke.mode == "always":
         return None
@@ -283,7 +305,8 @@ def _frames_to_reason(
             "[invoke] mode = 'uncertainty' needs model uncertainty: enable perception "
             "(--perception) or use --invoke always"
         )
-    threshold = uncertainty_threshold(uncertainty, cfg)
+    if threshold is None:
+        threshold = uncertainty_threshold(uncertainty, cfg)
     with np.errstate(invalid="ignore"):
         hot = uncertainty > threshold
     # an uncertain frame invokes the reasoning around it too: the light is hard to read on

@@ -84,9 +84,10 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--threshold",
-        metavar="dynamic|VALUE",
+        metavar="dynamic|calibrated|VALUE",
         help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
-        "default) or a number",
+        "default), 'calibrated' (a quantile of the model's uncertainty on its own "
+        "validation frames) or a number",
     )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
     p.add_argument("--quiet", action="store_true", help="no progress output")
@@ -116,14 +117,14 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
     if getattr(args, "invoke", None):
         invoke = dataclasses.replace(invoke, mode=args.invoke)
     if getattr(args, "threshold", None):
-        if args.threshold == "dynamic":
-            invoke = dataclasses.replace(invoke, threshold="dynamic")
+        if args.threshold in ("dynamic", "calibrated"):
+            invoke = dataclasses.replace(invoke, threshold=args.threshold)
         else:
             try:
                 value = float(args.threshold)
             except ValueError:
                 raise ConfigError(
-                    f"--threshold {args.threshold!r}: expected 'dynamic' or a number"
+                    f"--threshold {args.threshold!r}: expected 'dynamic', 'calibrated' or a number"
                 ) from None
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
     changes["invoke"] = invoke
@@ -196,7 +197,10 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)
 def run(args: argparse.Namespace) -> int:
+    from audit.errors import AuditError
     from audit.pipeline import run_audit
+    from datalog.errors import RuleError
+    from perception.errors import ModelError
 
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
@@ -204,6 +208,12 @@ def run(args: argparse.Namespace) -> int:
     progress = _Progress(len(logs), args.quiet)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress)
+    except (AuditError, RuleError, ModelError) as err:
+        # the same for every log (a config, rule pack or model problem): the run stops, and a
+        # nightly job still finds its summary, with the one line that says why
+        summary = _run_summary(2, logs, 0, 0, cfg, [])
+        _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(err)})
+        raise
     finally:
         progress.close()
     bags: list[dict[str, Any]] = []
@@ -237,18 +247,27 @@ def run(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
     code = 2 if failed else (1 if with_findings else 0)
-    _write_json_atomic(
-        args.out / "run-summary.json",
-        {
-            "exit_code": code,
-            "logs": len(logs),
-            "failed": failed,
-            "logs_with_findings": with_findings,
-            "min_severity": cfg.report.min_severity,
-            "bags": bags,
-        },
-    )
+    summary = _run_summary(code, logs, failed, with_findings, cfg, bags)
+    _write_json_atomic(args.out / "run-summary.json", summary)
     return code
+
+
+def _run_summary(
+    code: int,
+    logs: Sequence[Path],
+    failed: int,
+    with_findings: int,
+    cfg: AuditConfig,
+    bags: list[dict[str, Any]],
+) -> dict[str, Any]:
+    return {
+        "exit_code": code,
+        "logs": len(logs),
+        "failed": failed,
+        "logs_with_findings": with_findings,
+        "min_severity": cfg.report.min_severity,
+        "bags": bags,
+    }
 
 
 def _setup_list_rules(p: argparse.ArgumentParser) -> None:

@@ -13,6 +13,7 @@ import shlex
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -23,10 +24,17 @@ from audit.ingest import read_log
 from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
 from audit.signals.tracks import frame_period_s
 from datalog.vocab import PAPER_BEHAVIOURS, LightState
-from perception import Model, default_config, resize_images, save_model
+from perception import (
+    Model,
+    default_config,
+    resize_images,
+    save_model,
+    uncertainty_calibration,
+)
+from perception.calibration import CALIBRATION_KEY
 from perception.config import ModelConfig, Task
 from perception.raster import RASTER_CHANNELS, Pose, RasterSpec, rasterize
-from perception.train import EpochStats, TrainConfig, TrainReport
+from perception.train import EpochStats, TrainConfig, TrainReport, split_indices
 from perception.train import train_behaviour_model as _train_behaviour
 from perception.train import train_light_model as _train_light
 
@@ -42,6 +50,7 @@ class Dataset:
     labels: np.ndarray  # int64 indices into the model's label names
     groups: np.ndarray  # int64, split unit: (bag, block of frames)
     bags: tuple[str, ...]
+    governed: np.ndarray | None = None  # light: bool, a light governs the ego on that frame
 
 
 def red_labels(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
@@ -54,6 +63,17 @@ def red_labels(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
     rows = by_frame.loc[frames[known]]
     red = rows["has_light"].to_numpy(dtype=bool) & (rows["state"].to_numpy() == LightState.RED)
     out[known] = red.astype(np.int64)
+    return out
+
+
+def governed_mask(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
+    """Per camera frame: True where the ground truth says a light governs the ego."""
+    out = np.zeros(len(frames), dtype=bool)
+    if truth is None or truth.empty:
+        return out
+    by_frame = truth.drop_duplicates("frame").set_index("frame")
+    known = np.isin(frames, by_frame.index.to_numpy())
+    out[known] = by_frame.loc[frames[known], "has_light"].to_numpy(dtype=bool)
     return out
 
 
@@ -73,6 +93,7 @@ def light_dataset(
     images: list[np.ndarray] = []
     labels: list[np.ndarray] = []
     groups: list[np.ndarray] = []
+    governed: list[np.ndarray] = []
     for b, path in enumerate(bags):
         tables = _read(Path(path), topics or {})
         if tables.camera is None or len(tables.camera) == 0:
@@ -85,6 +106,7 @@ def light_dataset(
             ok = (y >= 0) & (frames % stride == 0)
             images.append(resize_images(batch[ok], config.input_height, config.input_width))
             labels.append(y[ok])
+            governed.append(governed_mask(tables.truth_light, frames)[ok])
             groups.append(b * 1_000_000 + frames[ok] // BLOCK_FRAMES)
         if say:
             mine = np.concatenate(labels[first:]) if labels[first:] else np.zeros(0)
@@ -92,7 +114,11 @@ def light_dataset(
     if not labels or not sum(len(x) for x in labels):
         raise IngestError(f"no labelled camera frames in {', '.join(map(str, bags))}")
     return Dataset(
-        np.concatenate(images), np.concatenate(labels), np.concatenate(groups), _names(bags)
+        np.concatenate(images),
+        np.concatenate(labels),
+        np.concatenate(groups),
+        _names(bags),
+        governed=np.concatenate(governed),
     )
 
 
@@ -225,12 +251,25 @@ def train_command(
             data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
         )
     metrics = {**report.to_dict(), "bags": list(data.bags), "train_config": asdict(train)}
+    if cfg.task is Task.TRAFFIC_LIGHT:
+        metrics[CALIBRATION_KEY] = _light_calibration(trained, data, train)
     command = command_line or _describe(model, bags, out, train, stride)
     path = save_model(trained, out, training_command=command, metrics=metrics)
     if say:
         say(_format_report(report))
         say(f"wrote {path} and {path.with_suffix('.pt')}")
     return report
+
+
+def _light_calibration(model: Model, data: Dataset, train: TrainConfig) -> dict[str, Any]:
+    """Uncertainty percentiles on the validation frames a light governs (the frames the audit
+    asks the model about); the same split `_fit` held out, so never a trained-on frame."""
+    _, val = split_indices(len(data.labels), train.val_fraction, train.seed, data.groups)
+    if data.governed is not None:
+        val = val[data.governed[val]]
+    if not len(val):
+        raise ConfigError("audit train: no validation frame with a governing light to calibrate")
+    return uncertainty_calibration(model.predict(data.inputs[val], batch=train.batch))
 
 
 def _describe(

@@ -7,6 +7,7 @@ pred = load_light_model("tl_evidential").predict(images_bgr)   # LightPrediction
 from __future__ import annotations
 
 from perception import zoo as _zoo  # noqa: F401  (registers the shipped models)
+from perception.calibration import calibrated_threshold, uncertainty_calibration
 from perception.config import ModelConfig, Task
 from perception.errors import ModelError
 from perception.models import (
@@ -40,6 +41,7 @@ __all__ = [
     "ModelError",
     "Prediction",
     "Task",
+    "calibrated_threshold",
     "create_model",
     "default_config",
     "list_models",
@@ -50,4 +52,5 @@ __all__ = [
     "resize_images",
     "save_model",
     "set_threads",
+    "uncertainty_calibration",
 ]

@@ -38,6 +38,11 @@ def test_toml_sections_and_topics(tmp_path: Path) -> None:
         ({"invoke": {"mode": "sometimes"}}, "not one of always, uncertainty"),
         ({"clusters": {"min_samples": "two"}}, "expected int"),
         ({"workers": 0}, "positive integer"),
+        (
+            {"invoke": {"calibrated_quantile": 1.5}},
+            r"calibrated_quantile: 1.5 is not in \[0.0, 1.0\]",
+        ),
+        ({"invoke": {"threshold": "adaptive"}}, "not one of dynamic, static, calibrated"),
     ],
 )
 def test_bad_config_names_the_key(data: dict[str, object], needle: str) -> None:

@@ -85,3 +85,42 @@ def test_weights_dir_without_the_model_is_one_line(
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "nowhere" in err and "Traceback" not in err
+    # the run stops, but a nightly job still gets its summary with the reason
+    run = json.loads((tmp_path / "o" / "run-summary.json").read_text())
+    assert run["exit_code"] == 2 and "nowhere" in run["error"] and run["bags"] == []
+
+
+def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> None:
+    from perception import calibrated_threshold, load_light_model
+
+    args = [str(BAG), "--perception", "--invoke", "uncertainty", "--threshold", "calibrated"]
+    assert main(["eval", *args, "--out", str(tmp_path), "--quiet"]) == 0
+    text = (tmp_path / "eval_frames.md").read_text()
+    expected = calibrated_threshold(load_light_model("tl_evidential").config, "aleatoric", 0.95)
+    assert f"| clean_grid | aleatoric | {expected:.3f} |" in text
+    by = pd.read_csv(tmp_path / "eval_frames.csv").set_index(["invoke", "system"])
+    assert (
+        0
+        < by.loc[("uncertainty", "hybrid"), "frames_reasoned"]
+        < by.loc[("uncertainty", "hybrid"), "frames"]
+    )
+
+
+def test_calibrated_threshold_without_a_calibration_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mine = tmp_path / "weights"
+    mine.mkdir()
+    shutil.copy(WEIGHTS_DIR / "tl_evidential.pt", mine)
+    meta = json.loads((WEIGHTS_DIR / "tl_evidential.json").read_text())
+    del meta["metrics"]["calibration"]
+    (mine / "tl_evidential.json").write_text(json.dumps(meta))
+    config = tmp_path / "audit.toml"
+    config.write_text(
+        f'[perception]\nweights_dir = "{mine}"\n[invoke]\nmode = "uncertainty"\n'
+        'threshold = "calibrated"\n'
+    )
+    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no uncertainty calibration" in err

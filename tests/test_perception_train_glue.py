@@ -20,7 +20,7 @@ from audit.train import (
     run_train,
     train_command,
 )
-from perception import default_config, load_light_model
+from perception import calibrated_threshold, default_config, load_light_model
 from perception.raster import RASTER_CHANNELS, RasterSpec
 from tests.bagfactory import BagSpec, write_bag
 
@@ -69,6 +69,8 @@ def test_light_dataset_from_a_bag(tmp_path: Path) -> None:
     assert data.inputs.shape == (16, cfg.input_height, cfg.input_width, 3)
     assert data.labels.tolist() == [1] * 8 + [0] * 8
     assert data.bags == (bag.name,)
+    assert data.governed is not None
+    assert data.governed.tolist() == [True] * 12 + [False] * 4  # the last quarter has no light
     every_other = light_dataset([bag], cfg, stride=2)
     assert every_other.labels.tolist() == [1] * 4 + [0] * 4
 
@@ -98,6 +100,15 @@ def test_train_cli_glue_writes_weights_that_load(
     assert meta["metrics"]["n_train"] + meta["metrics"]["n_val"] == 32
     assert model.predict(np.zeros((2, 48, 64, 3), dtype=np.uint8)).prob_red.shape == (2,)
     assert "validation accuracy" in capsys.readouterr().out
+    # the uncertainty calibration: percentiles over the held-out frames a light governs
+    calib = meta["metrics"]["calibration"]
+    assert 0 < calib["frames"] <= meta["metrics"]["n_val"]
+    for kind in ("aleatoric", "epistemic"):
+        values = calib[kind]
+        assert len(values) == 101 and values == sorted(values)
+    assert -1.0 <= calib["aleatoric"][0] <= calib["aleatoric"][100] <= -0.5
+    assert calibrated_threshold(model.config, "aleatoric", 0.0) == calib["aleatoric"][0]
+    assert calibrated_threshold(model.config, "epistemic", 1.0) == calib["epistemic"][100]
 
 
 def test_train_without_bags_is_a_config_error() -> None:
