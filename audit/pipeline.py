@@ -145,6 +145,16 @@ def audit_bag(
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
     summary = _summary(path, tables, cfg, findings, clock.laps, n_reasoned, derivations)
+    if frames is not None:
+        summary["invocation"] = {
+            "uncertainty": cfg.invoke.uncertainty,
+            "threshold": cfg.invoke.threshold,
+            # None where no frame had an uncertainty (no light governs anywhere)
+            "threshold_value": (
+                float(threshold) if threshold is not None and np.isfinite(threshold) else None
+            ),
+            "spread_s": cfg.invoke.spread_s,
+        }
     report = BagReport(
         bag=tables.bag,
         path=str(path),

@@ -42,7 +42,14 @@ def _summary_section(report: BagReport) -> list[str]:
     lines.append(f"- findings: {counts['findings']}")
     if "frames_reasoned" in s or "frames_total" in s:
         total = s.get("frames_total", "not recorded")
-        lines.append(f"- frames reasoned: {s.get('frames_reasoned', 'not recorded')} of {total}")
+        line = f"- frames reasoned: {s.get('frames_reasoned', 'not recorded')} of {total}"
+        gate = s.get("invocation")
+        if isinstance(gate, Mapping) and isinstance(gate.get("threshold_value"), int | float):
+            line += (
+                f" (where {gate.get('uncertainty', 'model')} uncertainty > "
+                f"{gate['threshold_value']:.3f}, {gate.get('threshold', '')} threshold)"
+            )
+        lines.append(line)
     if "run_time_s" in s:
         lines.append(f"- run time: {s['run_time_s']} s")
     versions = s.get("versions")

@@ -21,6 +21,8 @@ optional; a missing one is written as "not recorded")::
       "run_time_s": 3.2,
       "frames_total": 1200,
       "frames_reasoned": 1200,
+      "invocation": {"uncertainty": "aleatoric", "threshold": "calibrated",   # only when the
+                     "threshold_value": -0.918, "spread_s": 0.0},            # gate is on
       "warnings": ["..."]
     }
 """

@@ -98,6 +98,12 @@ def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> Non
     text = (tmp_path / "eval_frames.md").read_text()
     expected = calibrated_threshold(load_light_model("tl_evidential").config, "aleatoric", 0.95)
     assert f"| clean_grid | aleatoric | {expected:.3f} |" in text
+    summary = json.loads((tmp_path / "clean_grid" / "summary.json").read_text())
+    gate = summary["invocation"]
+    assert gate["threshold"] == "calibrated" and gate["uncertainty"] == "aleatoric"
+    assert gate["threshold_value"] == pytest.approx(expected)
+    report = (tmp_path / "clean_grid" / "report.md").read_text()
+    assert f"(where aleatoric uncertainty > {expected:.3f}, calibrated threshold)" in report
     by = pd.read_csv(tmp_path / "eval_frames.csv").set_index(["invoke", "system"])
     assert (
         0
