@@ -98,7 +98,7 @@ class InvokeConfig:
     dynamic_fraction: float = 1.0  # threshold = fraction * mean uncertainty over the bag
     calibrated_quantile: float = 0.95  # "calibrated": this quantile on the model's validation
     spread_s: float = 0.0  # an uncertain frame also invokes the frames this close to it
-    uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic"
+    uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic" | "distance" (feature density)
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,7 @@ _SECTIONS: dict[str, type] = {
 _CHOICES = {
     ("invoke", "mode"): ("always", "uncertainty"),
     ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
-    ("invoke", "uncertainty"): ("aleatoric", "epistemic"),
+    ("invoke", "uncertainty"): ("aleatoric", "epistemic", "distance"),
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
 }

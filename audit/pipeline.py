@@ -225,17 +225,27 @@ def _add_offline_light_claims(
         model = load_light_model(cfg.perception.light_model, _weights_dir(cfg))
     except ModelError as err:
         raise ConfigError(_model_error(err, cfg)) from err
+    key = cfg.invoke.uncertainty
+    if key == "distance" and model.density is None:
+        raise ConfigError(
+            f"[invoke] uncertainty = 'distance': model {model.name} has no feature density "
+            "beside its weights; retrain it with `audit train`"
+        )
     n = tables.n_frames
     prob_red = np.full(n, np.nan)
     unc = np.full(n, np.nan)
-    key = "aleatoric" if cfg.invoke.uncertainty == "aleatoric" else "epistemic"
+    dist = np.full(n, np.nan)
     for frames, images in tables.camera.iter_batches(cfg.perception.batch):
         pred = model.predict(images)
         prob_red[frames] = pred.prob_red
         unc[frames] = getattr(pred, key)
+        dist[frames] = pred.distance
     gov = tables.governing
     has_light = gov["light_id"].to_numpy() != 0
     unc[~has_light] = np.nan  # the model's task is the governing light: no light, no question
+    warning = _out_of_distribution(tables, model, dist[has_light])
+    if warning:
+        tables = dataclasses.replace(tables, warnings=(*tables.warnings, warning))
     seen = ~np.isnan(prob_red)
     rows = pd.DataFrame(
         {
@@ -260,6 +270,34 @@ def _add_offline_light_claims(
             raise ConfigError(f"[invoke] threshold = 'calibrated': {err}") from err
     threshold = uncertainty_threshold(unc, cfg, calibrated)
     return dataclasses.replace(tables, light_claims=claims), unc, threshold
+
+
+OOD_QUANTILE = 0.99  # a frame is unlike the training data beyond this validation quantile
+OOD_WARN_SHARE = 0.5  # warn when at least this share of the asked frames is
+
+
+def _out_of_distribution(tables: LogTables, model: Any, distance: np.ndarray) -> str:
+    """A warning when most frames the model was asked about lie outside its training data:
+    there its claims and its own uncertainty both mean little (the shipped model at night)."""
+    from perception import calibrated_threshold
+    from perception.errors import ModelError
+
+    valid = distance[np.isfinite(distance)]
+    if not valid.size:
+        return ""
+    try:
+        bar = calibrated_threshold(model.config, "distance", OOD_QUANTILE)
+    except ModelError:
+        return ""  # no calibrated distance: nothing to compare with
+    share = float(np.mean(valid > bar))
+    if share < OOD_WARN_SHARE:
+        return ""
+    return (
+        f"{tables.path}: {OFFLINE_LIGHT_SOURCE}: {share:.0%} of the {valid.size} frames the "
+        f"light model was asked about lie outside its training data (feature distance above "
+        f"the {OOD_QUANTILE:.0%} quantile of its validation frames); its claims and its "
+        "uncertainty are unreliable on this log"
+    )
 
 
 def _events(tables: LogTables, cfg: AuditConfig) -> pd.DataFrame:

@@ -25,15 +25,19 @@ from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
 from audit.signals.tracks import frame_period_s
 from datalog.vocab import PAPER_BEHAVIOURS, LightState
 from perception import (
+    FeatureDensity,
+    LightModel,
     Model,
     default_config,
     resize_images,
+    save_density,
     save_model,
     uncertainty_calibration,
 )
 from perception.calibration import CALIBRATION_KEY
 from perception.config import ModelConfig, Task
 from perception.raster import RASTER_CHANNELS, Pose, RasterSpec, rasterize
+from perception.registry import DENSITY_KEY
 from perception.train import EpochStats, TrainConfig, TrainReport, split_indices
 from perception.train import train_behaviour_model as _train_behaviour
 from perception.train import train_light_model as _train_light
@@ -251,7 +255,9 @@ def train_command(
             data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
         )
     metrics = {**report.to_dict(), "bags": list(data.bags), "train_config": asdict(train)}
-    if cfg.task is Task.TRAFFIC_LIGHT:
+    if isinstance(trained, LightModel):
+        trained.density = _fit_density(trained, data, train)
+        metrics[DENSITY_KEY] = save_density(trained.density, model, out)
         metrics[CALIBRATION_KEY] = _light_calibration(trained, data, train)
     command = command_line or _describe(model, bags, out, train, stride)
     path = save_model(trained, out, training_command=command, metrics=metrics)
@@ -259,6 +265,13 @@ def train_command(
         say(_format_report(report))
         say(f"wrote {path} and {path.with_suffix('.pt')}")
     return report
+
+
+def _fit_density(model: LightModel, data: Dataset, train: TrainConfig) -> FeatureDensity:
+    """The feature density of the training split (the frames the weights were fitted on)."""
+    fit, _ = split_indices(len(data.labels), train.val_fraction, train.seed, data.groups)
+    feats = model.embeddings(data.inputs[fit], batch=train.batch)
+    return FeatureDensity.fit(feats, data.labels[fit])
 
 
 def _light_calibration(model: Model, data: Dataset, train: TrainConfig) -> dict[str, Any]:

@@ -30,6 +30,10 @@ SETUPS: dict[str, str] = {
     "dynamic": 'mode = "uncertainty"\nthreshold = "dynamic"\n',
     "dynamic_spread": 'mode = "uncertainty"\nthreshold = "dynamic"\nspread_s = 0.5\n',
     "calibrated": 'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n',
+    "calibrated_distance": (
+        'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n'
+        'uncertainty = "distance"\n'
+    ),
     "calibrated_epistemic": (
         'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n'
         'uncertainty = "epistemic"\n'

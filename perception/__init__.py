@@ -9,6 +9,7 @@ from __future__ import annotations
 from perception import zoo as _zoo  # noqa: F401  (registers the shipped models)
 from perception.calibration import calibrated_threshold, uncertainty_calibration
 from perception.config import ModelConfig, Task
+from perception.density import FeatureDensity
 from perception.errors import ModelError
 from perception.models import (
     BehaviourModel,
@@ -28,12 +29,14 @@ from perception.registry import (
     load_light_model,
     load_model,
     register_model,
+    save_density,
     save_model,
 )
 
 __all__ = [
     "BehaviourModel",
     "BehaviourPrediction",
+    "FeatureDensity",
     "LightModel",
     "LightPrediction",
     "Model",
@@ -50,6 +53,7 @@ __all__ = [
     "load_model",
     "register_model",
     "resize_images",
+    "save_density",
     "save_model",
     "set_threads",
     "uncertainty_calibration",

@@ -18,18 +18,20 @@ from perception.errors import ModelError
 from perception.models import Prediction
 
 CALIBRATION_KEY = "calibration"
-KINDS = ("aleatoric", "epistemic")
+KINDS = ("aleatoric", "epistemic", "distance")  # distance: perception.density, when present
 
 
 def uncertainty_calibration(pred: Prediction) -> dict[str, Any]:
-    """{"frames": n, "aleatoric": [p0 .. p100], "epistemic": [p0 .. p100]} of `pred`."""
+    """{"frames": n, "aleatoric": [p0 .. p100], "epistemic": [...], "distance": [...]} of
+    `pred`; "distance" only where the model has a feature density."""
     if not len(pred):
         raise ModelError("calibration needs at least one validation frame")
     grid = np.linspace(0.0, 100.0, 101)
     out: dict[str, Any] = {"frames": len(pred)}
     for kind in KINDS:
-        values = np.asarray(getattr(pred, kind), dtype=np.float64)
-        out[kind] = [round(float(v), 6) for v in np.percentile(values, grid)]
+        values = np.asarray(getattr(pred, kind, np.full(len(pred), np.nan)), dtype=np.float64)
+        if np.isfinite(values).all():
+            out[kind] = [round(float(v), 6) for v in np.percentile(values, grid)]
     return out
 
 

@@ -6,7 +6,7 @@ model's own preprocessing (resize, normalisation) and returns plain numpy arrays
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import cv2
@@ -15,6 +15,7 @@ import torch
 from torch import Tensor, nn
 
 from perception.config import ModelConfig, Task
+from perception.density import FeatureDensity
 from perception.errors import ModelError
 from perception.evidential import dirichlet_alpha
 
@@ -42,6 +43,9 @@ class Prediction:
 @dataclass(frozen=True)
 class LightPrediction(Prediction):
     prob_red: np.ndarray  # float32 (n,)
+    # float64 (n,): squared Mahalanobis distance of the features to the training data
+    # (perception.density); NaN when the model carries no feature density
+    distance: np.ndarray
 
     @property
     def is_red(self) -> np.ndarray:
@@ -67,6 +71,18 @@ def resize_images(images_bgr: np.ndarray, height: int, width: int) -> np.ndarray
 def _batches(n: int, batch: int) -> Iterator[slice]:
     for start in range(0, n, batch):
         yield slice(start, min(start + batch, n))
+
+
+def _fields_of(alpha: np.ndarray) -> dict[str, np.ndarray]:
+    strength = alpha.sum(axis=1, keepdims=True)
+    prob = (alpha / strength).astype(np.float32)
+    return {
+        "alpha": alpha,
+        "prob": prob,
+        "aleatoric": (-prob.max(axis=1)).astype(np.float32),
+        "epistemic": (alpha.shape[1] / strength[:, 0]).astype(np.float32),
+        "label": prob.argmax(axis=1).astype(np.int64),
+    }
 
 
 class Model:
@@ -101,23 +117,18 @@ class Model:
         return out
 
     def _fields(self, inputs: np.ndarray, batch: int) -> dict[str, np.ndarray]:
-        alpha = self.alpha(inputs, batch)
-        strength = alpha.sum(axis=1, keepdims=True)
-        prob = (alpha / strength).astype(np.float32)
-        return {
-            "alpha": alpha,
-            "prob": prob,
-            "aleatoric": (-prob.max(axis=1)).astype(np.float32),
-            "epistemic": (alpha.shape[1] / strength[:, 0]).astype(np.float32),
-            "label": prob.argmax(axis=1).astype(np.int64),
-        }
+        return _fields_of(self.alpha(inputs, batch))
 
     def predict(self, inputs: np.ndarray, batch: int = 64) -> Prediction:
         return Prediction(label_names=self.config.label_names, **self._fields(inputs, batch))
 
 
 class LightModel(Model):
-    """Front-camera BGR uint8 images (n, h, w, 3) of any size -> red / not red."""
+    """Front-camera BGR uint8 images (n, h, w, 3) of any size -> red / not red.
+
+    `density` (set by the registry when the weights come with one) adds the feature distance
+    to each prediction; it needs a network with an `embed` method (LightNet has one).
+    """
 
     def __init__(self, net: nn.Module, config: ModelConfig) -> None:
         if "red" not in config.label_names:
@@ -126,6 +137,41 @@ class LightModel(Model):
                 f"has {list(config.label_names)}"
             )
         super().__init__(net, config)
+        self.density: FeatureDensity | None = None
+
+    def embeddings(self, inputs: np.ndarray, batch: int = 64) -> np.ndarray:
+        """The pooled features (n, D) of the network's `embed`, computed in batches."""
+        embed = getattr(self.net, "embed", None)
+        if embed is None:
+            raise ModelError(f"model {self.name}: its network has no embed() for features")
+        if batch < 1:
+            raise ModelError(f"model {self.name}: batch must be >= 1, got {batch}")
+        self.net.eval()
+        parts = []
+        with torch.inference_mode():
+            for sl in _batches(len(inputs), batch):
+                parts.append(embed(self.to_tensor(inputs[sl])).numpy())
+        return np.concatenate(parts) if parts else np.zeros((0, 0), np.float32)
+
+    def alpha_and_distance(
+        self, inputs: np.ndarray, batch: int = 64
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Dirichlet alphas (n, C) and feature distances (n,), one forward pass for both."""
+        if self.density is None or not hasattr(self.net, "embed"):
+            return self.alpha(inputs, batch), np.full(len(inputs), np.nan)
+        if batch < 1:
+            raise ModelError(f"model {self.name}: batch must be >= 1, got {batch}")
+        self.net.eval()
+        alpha = np.empty((len(inputs), self.config.n_classes), dtype=np.float32)
+        dist = np.empty(len(inputs), dtype=np.float64)
+        embed: Callable[[Tensor], Tensor] = self.net.embed  # type: ignore[assignment]
+        head: Callable[[Tensor], Tensor] = self.net.head  # type: ignore[assignment]
+        with torch.inference_mode():
+            for sl in _batches(len(inputs), batch):
+                feats = embed(self.to_tensor(inputs[sl]))
+                alpha[sl] = dirichlet_alpha(head(feats)).numpy()
+                dist[sl] = self.density.distance(feats.numpy())
+        return alpha, dist
 
     def to_tensor(self, inputs: np.ndarray) -> Tensor:
         if inputs.ndim != 4 or inputs.shape[3] != 3 or inputs.dtype != np.uint8:
@@ -138,10 +184,14 @@ class LightModel(Model):
         return self.normalise(x * (1.0 / 255.0))
 
     def predict(self, inputs: np.ndarray, batch: int = 64) -> LightPrediction:
-        values = self._fields(inputs, batch)
+        alpha, distance = self.alpha_and_distance(inputs, batch)
+        values = _fields_of(alpha)
         red = self.config.label_names.index("red")
         return LightPrediction(
-            label_names=self.config.label_names, prob_red=values["prob"][:, red], **values
+            label_names=self.config.label_names,
+            prob_red=values["prob"][:, red],
+            distance=distance,
+            **values,
         )
 
 

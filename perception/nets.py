@@ -45,10 +45,13 @@ class LightNet(nn.Module):
         )
         self.head = evidence_head(8 * w, n_classes)
 
-    def forward(self, x: Tensor) -> Tensor:
+    def embed(self, x: Tensor) -> Tensor:
+        """The pooled features (n, 8 * width) the head reads (and the feature density)."""
         f = self.features(x)
-        pooled = torch.cat([f.amax(dim=(2, 3)), f.mean(dim=(2, 3))], dim=1)
-        out: Tensor = self.head(pooled)
+        return torch.cat([f.amax(dim=(2, 3)), f.mean(dim=(2, 3))], dim=1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        out: Tensor = self.head(self.embed(x))
         return out
 
 

@@ -21,6 +21,7 @@ import torch
 from torch import nn
 
 from perception.config import ModelConfig, read_config
+from perception.density import FeatureDensity, density_sha256, read_density
 from perception.errors import ModelError
 from perception.models import BehaviourModel, LightModel, Model, wrap
 
@@ -124,7 +125,37 @@ def load_model(name: str, weights_dir: Path | None = None) -> Model:
         first = str(err).splitlines()[0]
         raise ModelError(f"{weights}: weights do not fit the config's network ({first})") from err
     net.eval()
-    return wrap(net, cfg)
+    model = wrap(net, cfg)
+    if isinstance(model, LightModel):
+        model.density = _density_of(cfg, json_path.parent)
+    return model
+
+
+DENSITY_KEY = "density"  # metrics entry: {"file": "<name>.density.npz", "sha256": ...}
+
+
+def _density_of(cfg: ModelConfig, folder: Path) -> FeatureDensity | None:
+    entry = cfg.metrics.get(DENSITY_KEY)
+    if entry is None:
+        return None
+    if not isinstance(entry, dict) or not {"file", "sha256"} <= set(entry):
+        raise ModelError(f"{folder / (cfg.name + '.json')}: malformed 'density' entry")
+    return read_density(folder / str(entry["file"]), str(entry["sha256"]))
+
+
+def save_density(
+    density: FeatureDensity, name: str, weights_dir: Path | None = None
+) -> dict[str, str]:
+    """Write `<name>.density.npz` beside the weights; returns the JSON entry that names it."""
+    json_path, _ = weights_paths(name, weights_dir)
+    path = json_path.with_name(f"{name}.density.npz")
+    data = density.to_bytes()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        _write_atomic(path, data)
+    except OSError as err:
+        raise ModelError(f"{path}: cannot write the feature density ({err})") from err
+    return {"file": path.name, "sha256": density_sha256(data)}
 
 
 def load_light_model(name: str, weights_dir: Path | None = None) -> LightModel:

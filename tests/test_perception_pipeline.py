@@ -17,6 +17,14 @@ SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
 BAG = SAMPLES / "clean_grid.bag"
 
 
+def _copy_weights(dest: Path) -> Path:
+    """The shipped traffic-light model's files (weights, config, feature density) in `dest`."""
+    dest.mkdir()
+    for path in WEIGHTS_DIR.glob("tl_evidential.*"):
+        shutil.copy(path, dest)
+    return dest
+
+
 @pytest.fixture(scope="module")
 def evaluated(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("eval")
@@ -64,10 +72,7 @@ def test_a_threshold_above_every_uncertainty_reasons_on_no_frame(tmp_path: Path)
 
 
 def test_weights_dir_runs_weights_from_another_folder(evaluated: Path, tmp_path: Path) -> None:
-    mine = tmp_path / "weights"
-    mine.mkdir()
-    for suffix in (".json", ".pt"):
-        shutil.copy(WEIGHTS_DIR / f"tl_evidential{suffix}", mine)
+    mine = _copy_weights(tmp_path / "weights")
     config = tmp_path / "audit.toml"
     config.write_text(f'[perception]\nweights_dir = "{mine}"\n')
     args = [str(BAG), "--perception", "--invoke", "uncertainty", "--config", str(config)]
@@ -115,9 +120,7 @@ def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> Non
 def test_calibrated_threshold_without_a_calibration_is_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    mine = tmp_path / "weights"
-    mine.mkdir()
-    shutil.copy(WEIGHTS_DIR / "tl_evidential.pt", mine)
+    mine = _copy_weights(tmp_path / "weights")
     meta = json.loads((WEIGHTS_DIR / "tl_evidential.json").read_text())
     del meta["metrics"]["calibration"]
     (mine / "tl_evidential.json").write_text(json.dumps(meta))
@@ -130,3 +133,51 @@ def test_calibrated_threshold_without_a_calibration_is_one_line(
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no uncertainty calibration" in err
+
+
+def test_distance_gate_reads_the_model_density(tmp_path: Path) -> None:
+    from perception import calibrated_threshold, load_light_model
+
+    config = tmp_path / "audit.toml"
+    config.write_text(
+        '[invoke]\nmode = "uncertainty"\nthreshold = "calibrated"\nuncertainty = "distance"\n'
+    )
+    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) == 1  # the sample's one finding (see test above)
+    summary = json.loads((tmp_path / "o" / "clean_grid" / "summary.json").read_text())
+    expected = calibrated_threshold(load_light_model("tl_evidential").config, "distance", 0.95)
+    assert summary["invocation"]["uncertainty"] == "distance"
+    assert summary["invocation"]["threshold_value"] == pytest.approx(expected)
+    # clear weather: few of the 163 frames the model is asked about pass the bar (32 here)
+    assert 0 < summary["frames_reasoned"] < 0.2 * summary["frames_total"]
+    # clear weather, like the training data: no out-of-distribution warning
+    assert not [w for w in summary["warnings"] if "outside its training data" in w]
+
+
+def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
+    rain = SAMPLES / "town_spider_200_rain.mcap"
+    assert main([str(rain), "--perception", "--out", str(tmp_path), "--quiet"]) == 1
+    summary = json.loads((tmp_path / "town_spider_200_rain" / "summary.json").read_text())
+    flagged = [w for w in summary["warnings"] if "outside its training data" in w]
+    assert len(flagged) == 1 and "offline/traffic_light" in flagged[0]
+    assert (
+        "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
+    )
+
+
+def test_distance_without_a_density_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mine = _copy_weights(tmp_path / "weights")
+    meta = json.loads((WEIGHTS_DIR / "tl_evidential.json").read_text())
+    del meta["metrics"]["density"]
+    (mine / "tl_evidential.json").write_text(json.dumps(meta))
+    config = tmp_path / "audit.toml"
+    config.write_text(
+        f'[perception]\nweights_dir = "{mine}"\n[invoke]\nmode = "uncertainty"\n'
+        'uncertainty = "distance"\n'
+    )
+    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no feature density" in err

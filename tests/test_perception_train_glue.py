@@ -109,6 +109,12 @@ def test_train_cli_glue_writes_weights_that_load(
     assert -1.0 <= calib["aleatoric"][0] <= calib["aleatoric"][100] <= -0.5
     assert calibrated_threshold(model.config, "aleatoric", 0.0) == calib["aleatoric"][0]
     assert calibrated_threshold(model.config, "epistemic", 1.0) == calib["epistemic"][100]
+    # the feature density of the training split, beside the weights and checked on load
+    entry = meta["metrics"]["density"]
+    assert (out / entry["file"]).is_file() and len(entry["sha256"]) == 64
+    assert model.density is not None
+    assert len(calib["distance"]) == 101 and calib["distance"] == sorted(calib["distance"])
+    assert np.isfinite(model.predict(np.zeros((2, 48, 64, 3), dtype=np.uint8)).distance).all()
 
 
 def test_train_without_bags_is_a_config_error() -> None:
