@@ -117,22 +117,28 @@ def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> Non
     )
 
 
-def test_calibrated_threshold_without_a_calibration_is_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+@pytest.mark.parametrize(
+    ("missing", "invoke", "needle"),
+    [
+        ("calibration", 'threshold = "calibrated"', "no uncertainty calibration"),
+        ("density", 'uncertainty = "distance"', "no feature density"),
+    ],
+)
+def test_weights_without_what_the_gate_needs_are_one_line(
+    missing: str, invoke: str, needle: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     mine = _copy_weights(tmp_path / "weights")
     meta = json.loads((WEIGHTS_DIR / "tl_evidential.json").read_text())
-    del meta["metrics"]["calibration"]
+    del meta["metrics"][missing]
     (mine / "tl_evidential.json").write_text(json.dumps(meta))
     config = tmp_path / "audit.toml"
     config.write_text(
-        f'[perception]\nweights_dir = "{mine}"\n[invoke]\nmode = "uncertainty"\n'
-        'threshold = "calibrated"\n'
+        f'[perception]\nweights_dir = "{mine}"\n[invoke]\nmode = "uncertainty"\n{invoke}\n'
     )
     args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
     assert main([*args, "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "no uncertainty calibration" in err
+    assert len(err.splitlines()) == 1 and needle in err
 
 
 def test_distance_gate_reads_the_model_density(tmp_path: Path) -> None:
@@ -163,21 +169,3 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     assert (
         "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
     )
-
-
-def test_distance_without_a_density_is_one_line(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    mine = _copy_weights(tmp_path / "weights")
-    meta = json.loads((WEIGHTS_DIR / "tl_evidential.json").read_text())
-    del meta["metrics"]["density"]
-    (mine / "tl_evidential.json").write_text(json.dumps(meta))
-    config = tmp_path / "audit.toml"
-    config.write_text(
-        f'[perception]\nweights_dir = "{mine}"\n[invoke]\nmode = "uncertainty"\n'
-        'uncertainty = "distance"\n'
-    )
-    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
-    assert main([*args, "--quiet"]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "no feature density" in err
