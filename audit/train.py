@@ -263,7 +263,16 @@ def train_command(
     path = save_model(trained, out, training_command=command, metrics=metrics)
     if say:
         say(_format_report(report))
-        say(f"wrote {path} and {path.with_suffix('.pt')}")
+        if CALIBRATION_KEY in metrics:
+            calib = metrics[CALIBRATION_KEY]
+            bars = ", ".join(
+                f"{kind} {calib[kind][95]:.3f}" for kind in ("aleatoric", "epistemic", "distance")
+            )
+            say(f"calibration on {calib['frames']} held-out governed frames, 0.95 quantile: {bars}")
+        written = [path, path.with_suffix(".pt")]
+        if DENSITY_KEY in metrics:
+            written.append(path.with_name(metrics[DENSITY_KEY]["file"]))
+        say("wrote " + ", ".join(map(str, written)))
     return report
 
 

@@ -99,7 +99,9 @@ def test_train_cli_glue_writes_weights_that_load(
     assert meta["metrics"]["bags"] == [b.name for b in bags]
     assert meta["metrics"]["n_train"] + meta["metrics"]["n_val"] == 32
     assert model.predict(np.zeros((2, 48, 64, 3), dtype=np.uint8)).prob_red.shape == (2,)
-    assert "validation accuracy" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "validation accuracy" in printed and "tl_evidential.density.npz" in printed
+    assert "held-out governed frames, 0.95 quantile: aleatoric" in printed
     # the uncertainty calibration: percentiles over the held-out frames a light governs
     calib = meta["metrics"]["calibration"]
     assert 0 < calib["frames"] <= meta["metrics"]["n_val"]
