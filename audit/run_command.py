@@ -281,21 +281,12 @@ def list_rules_cmd(args: argparse.Namespace) -> int:
     names = [args.pack] if args.pack else list_packs()
     rules = list_rules()
     for name in names:
-        pack = _pack_or_config_error(load_pack, name)
+        pack = load_pack(name)  # a RuleError is one line and exit 2 (audit.cli.main)
         print(f"{pack.name}: {pack.description}")
         for rule in rules:
             if rule.pack == pack.name:
                 print(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}")
     return 0
-
-
-def _pack_or_config_error(load: Any, name: str) -> Any:
-    from datalog.errors import RuleError
-
-    try:
-        return load(name)
-    except RuleError as err:
-        raise ConfigError(str(err)) from err
 
 
 def _setup_explain(p: argparse.ArgumentParser) -> None:
@@ -309,12 +300,7 @@ def _setup_explain(p: argparse.ArgumentParser) -> None:
 )
 def explain_cmd(args: argparse.Namespace) -> int:
     from datalog import explain_rule
-    from datalog.errors import RuleError
-
-    try:
-        print(explain_rule(args.rule))
-    except RuleError as err:
-        raise ConfigError(str(err)) from err
+    print(explain_rule(args.rule))  # an unknown rule: RuleError, one line (audit.cli.main)
     return 0
 
 
