@@ -144,8 +144,9 @@ _SECTIONS: dict[str, type] = {
     "perception": PerceptionConfig,
     "report": ReportConfig,
 }
+INVOKE_MODES = ("always", "uncertainty")
 _CHOICES = {
-    ("invoke", "mode"): ("always", "uncertainty"),
+    ("invoke", "mode"): INVOKE_MODES,
     ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
     ("invoke", "uncertainty"): ("aleatoric", "epistemic", "distance"),
     ("perception", "behaviour_source"): ("trajectory", "model"),

@@ -103,6 +103,19 @@ def audit_bag(
 
     `bag_name` names the output (default: the log's file name without extension).
     """
+    return audit_bag_modes(path, cfg, (cfg.invoke.mode,), progress, bag_name)[0]
+
+
+def audit_bag_modes(
+    path: Path,
+    cfg: AuditConfig,
+    modes: Sequence[str],
+    progress: Progress | None = None,
+    bag_name: str | None = None,
+) -> list[AuditResult]:
+    """`audit_bag` once per invocation mode in `modes` ("always", "uncertainty"), sharing what
+    does not depend on the mode: the log is read, the model run and the events clustered once.
+    Each result is what `audit_bag` gives with `[invoke] mode` set to that mode."""
     say = progress or (lambda _msg: None)
     clock = _Clock()
     packs = [_load_pack(name, cfg) for name in cfg.rules]
@@ -119,33 +132,56 @@ def audit_bag(
         tables, uncertainty, threshold = _add_offline_light_claims(tables, cfg)
         clock.lap("perception")
 
-    frames = _frames_to_reason(tables, cfg, uncertainty, threshold)
-
     say("events and clusters")
     events = _events(tables, cfg)
     clusters = build_clusters(events, tables, cfg.clusters)
     clock.lap("clustering")
+    if bag_name:
+        tables = dataclasses.replace(tables, bag=bag_name)
+    shared = _Shared(path, tables, packs, uncertainty, threshold, events, clusters)
+    results = []
+    for mode in modes:
+        mode_cfg = dataclasses.replace(cfg, invoke=dataclasses.replace(cfg.invoke, mode=mode))
+        results.append(_reason_and_report(shared, mode_cfg, _Clock(dict(clock.laps)), say))
+    return results
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """What every invocation mode of one log shares (`audit_bag_modes`)."""
+
+    path: Path
+    tables: LogTables
+    packs: list[Any]
+    uncertainty: np.ndarray | None
+    threshold: float | None
+    events: pd.DataFrame
+    clusters: pd.DataFrame
+
+
+def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progress) -> AuditResult:
+    tables = s.tables
+    frames = _frames_to_reason(tables, cfg, s.uncertainty, s.threshold)
 
     say("signals")
-    facts = build_facts(tables, events, clusters, cfg, frames=frames)
+    facts = build_facts(tables, s.events, s.clusters, cfg, frames=frames)
     clock.lap("signals")
 
     say("reasoning")
-    derivations = reason(facts, packs, frames_per_kb=cfg.frames_per_kb, workers=cfg.workers)
+    derivations = reason(facts, s.packs, frames_per_kb=cfg.frames_per_kb, workers=cfg.workers)
     clock.lap("reasoning")
     stamps = tables.stamps_ns
-    if bag_name:
-        tables = dataclasses.replace(tables, bag=bag_name)
-    findings = build_findings(tables.bag, derivations, stamps, facts, packs)
+    findings = build_findings(tables.bag, derivations, stamps, facts, s.packs)
     verdicts = frame_verdicts(derivations, facts, stamps)
     clock.lap("findings")
 
-    scenes = _scenes(tables, findings, cfg, clusters) if cfg.report.birdseye else {}
+    scenes = _scenes(tables, findings, cfg, s.clusters) if cfg.report.birdseye else {}
     clock.lap("scenes")
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
-    summary = _summary(path, tables, cfg, findings, clock.laps, n_reasoned, derivations)
+    summary = _summary(s.path, tables, cfg, findings, clock.laps, n_reasoned, derivations)
     if frames is not None:
+        threshold = s.threshold
         summary["invocation"] = {
             "uncertainty": cfg.invoke.uncertainty,
             "threshold": cfg.invoke.threshold,
@@ -157,19 +193,19 @@ def audit_bag(
         }
     report = BagReport(
         bag=tables.bag,
-        path=str(path),
+        path=str(s.path),
         findings=tuple(findings),
         verdicts=tuple(verdicts),
         scenes=scenes,
         summary=summary,
     )
     return AuditResult(
-        path=path,
+        path=s.path,
         report=report,
         timings_s=dict(clock.laps),
         frames_reasoned=n_reasoned,
         n_frames=tables.n_frames,
-        light_eval=_light_eval_data(tables, uncertainty, threshold),
+        light_eval=_light_eval_data(tables, s.uncertainty, s.threshold),
     )
 
 

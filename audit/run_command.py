@@ -8,12 +8,18 @@ import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from audit.cli import command
-from audit.config import AuditConfig, InvokeConfig, PerceptionConfig, load_config
+from audit.config import (
+    INVOKE_MODES,
+    AuditConfig,
+    InvokeConfig,
+    PerceptionConfig,
+    load_config,
+)
 from audit.config import parse_topic_overrides as _topics
 from audit.errors import ConfigError
 
@@ -78,7 +84,7 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--invoke",
-        choices=("always", "uncertainty"),
+        choices=INVOKE_MODES,
         help="reason on every frame, or only where model uncertainty passes the "
         "threshold (needs --perception)",
     )
@@ -300,6 +306,7 @@ def _setup_explain(p: argparse.ArgumentParser) -> None:
 )
 def explain_cmd(args: argparse.Namespace) -> int:
     from datalog import explain_rule
+
     print(explain_rule(args.rule))  # an unknown rule: RuleError, one line (audit.cli.main)
     return 0
 
@@ -343,7 +350,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
-    from audit.pipeline import audit_bag, output_names, write_options
+    from audit.pipeline import audit_bag, audit_bag_modes, output_names, write_options
     from reports import write_reports
 
     cfg = build_config(args)
@@ -361,7 +368,12 @@ def eval_cmd(args: argparse.Namespace) -> int:
     ]
     for log, name, manifest in zip(args.logs, output_names(args.logs), manifests):
         progress.start(log)
-        result = audit_bag(log, cfg, progress, bag_name=name)
+        if cfg.perception.enabled:  # both invocation modes from one ingest and model run
+            modes = (cfg.invoke.mode, *(m for m in INVOKE_MODES if m != cfg.invoke.mode))
+            runs = audit_bag_modes(log, cfg, modes, progress, bag_name=name)
+            result, by_mode = runs[0], dict(zip(modes, runs, strict=True))
+        else:
+            result = audit_bag(log, cfg, progress, bag_name=name)
         write_reports(args.out, result.report, options=write_options(cfg))
         table = score_incidents(
             result.findings, manifest, tolerance_frames=args.tolerance_frames, packs=cfg.rules
@@ -369,7 +381,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
         table.insert(0, "bag", result.report.bag)
         tables.append(table)
         if cfg.perception.enabled:
-            rows, unc = _frame_eval(log, cfg, result, progress)
+            rows, unc = _frame_eval(log, cfg, result, by_mode)
             frame_rows += rows
             unc_rows.append(unc)
     progress.close()
@@ -393,21 +405,18 @@ def eval_cmd(args: argparse.Namespace) -> int:
 
 
 def _frame_eval(
-    log: Path, cfg: AuditConfig, result: Any, progress: _Progress
+    log: Path, cfg: AuditConfig, result: Any, by_mode: Mapping[str, Any]
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Frame-level red-light scores in both invocation modes (the paper's Tables 1 and 3)."""
     from audit.evaluate import light_frame_rows, uncertainty_split
-    from audit.pipeline import OFFLINE_LIGHT_SOURCE, audit_bag
+    from audit.pipeline import OFFLINE_LIGHT_SOURCE
 
     rows: list[dict[str, Any]] = []
     data = result.light_eval
     if data is None or data.truth is None or data.offline is None:
         raise ConfigError(f"{log}: frame-level evaluation needs /ground_truth/traffic_light")
-    for mode in ("always", "uncertainty"):
-        run = result
-        if mode != cfg.invoke.mode:
-            other = dataclasses.replace(cfg, invoke=dataclasses.replace(cfg.invoke, mode=mode))
-            run = audit_bag(log, other, progress)
+    for mode in INVOKE_MODES:
+        run = by_mode[mode]
         rows += light_frame_rows(
             result.report.bag,
             mode,

@@ -169,3 +169,23 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     assert (
         "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
     )
+
+
+def test_both_modes_from_one_run_equal_two_separate_audits() -> None:
+    import dataclasses
+
+    from audit.config import AuditConfig, PerceptionConfig
+    from audit.pipeline import audit_bag, audit_bag_modes
+
+    cfg = AuditConfig(perception=PerceptionConfig(enabled=True))
+    cfg = dataclasses.replace(cfg, report=dataclasses.replace(cfg.report, birdseye=False))
+    shared = audit_bag_modes(BAG, cfg, ("always", "uncertainty"))
+    for mode, together in zip(("always", "uncertainty"), shared, strict=True):
+        alone = audit_bag(
+            BAG, dataclasses.replace(cfg, invoke=dataclasses.replace(cfg.invoke, mode=mode))
+        )
+        assert together.findings == alone.findings
+        assert together.report.verdicts == alone.report.verdicts
+        assert together.frames_reasoned == alone.frames_reasoned
+        assert together.report.summary["inputs"] == alone.report.summary["inputs"]
+    assert shared[1].frames_reasoned < shared[0].frames_reasoned
