@@ -128,6 +128,13 @@ def load_model(name: str, weights_dir: Path | None = None) -> Model:
     model = wrap(net, cfg)
     if isinstance(model, LightModel):
         model.density = _density_of(cfg, json_path.parent)
+        head = getattr(net, "head", None)
+        width = model.density.means.shape[1] if model.density is not None else None
+        if isinstance(head, nn.Linear) and width is not None and width != head.in_features:
+            raise ModelError(
+                f"{json_path}: its feature density has {width} features, the network "
+                f"{head.in_features} (a density from another model?)"
+            )
     return model
 
 

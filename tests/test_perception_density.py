@@ -68,3 +68,21 @@ def test_light_model_with_a_density_gives_the_same_alpha_and_a_distance() -> Non
     with_density = model.predict(images, batch=5)
     np.testing.assert_allclose(with_density.alpha, plain.alpha, rtol=1e-5)
     np.testing.assert_allclose(with_density.distance, model.density.distance(feats), rtol=1e-6)
+
+
+def test_a_density_of_the_wrong_width_is_refused_on_load(tmp_path: Path) -> None:
+    import json
+    import shutil
+
+    from perception.registry import WEIGHTS_DIR, load_light_model
+
+    for path in WEIGHTS_DIR.glob("tl_evidential.*"):
+        shutil.copy(path, tmp_path)
+    entry = save_density(
+        FeatureDensity.fit(*_blobs(np.random.default_rng(3))), "tl_evidential", tmp_path
+    )
+    meta = json.loads((tmp_path / "tl_evidential.json").read_text())
+    meta["metrics"]["density"] = entry
+    (tmp_path / "tl_evidential.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="4 features, the network 128"):
+        load_light_model("tl_evidential", tmp_path)
