@@ -217,7 +217,7 @@ def run(args: argparse.Namespace) -> int:
     except (AuditError, RuleError, ModelError) as err:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
         # nightly job still finds its summary, with the one line that says why
-        summary = _run_summary(2, logs, 0, 0, cfg, [])
+        summary = _run_summary(2, logs, len(logs), 0, cfg, [])  # none counts as audited
         _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(err)})
         raise
     finally:

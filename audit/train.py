@@ -256,8 +256,9 @@ def train_command(
         )
     metrics = {**report.to_dict(), "bags": list(data.bags), "train_config": asdict(train)}
     if isinstance(trained, LightModel):
-        trained.density = _fit_density(trained, data, train)
-        metrics[DENSITY_KEY] = save_density(trained.density, model, out)
+        if hasattr(trained.net, "embed"):  # a registered net without one gets no density
+            trained.density = _fit_density(trained, data, train)
+            metrics[DENSITY_KEY] = save_density(trained.density, model, out)
         metrics[CALIBRATION_KEY] = _light_calibration(trained, data, train)
     command = command_line or _describe(model, bags, out, train, stride)
     path = save_model(trained, out, training_command=command, metrics=metrics)
@@ -265,9 +266,8 @@ def train_command(
         say(_format_report(report))
         if CALIBRATION_KEY in metrics:
             calib = metrics[CALIBRATION_KEY]
-            bars = ", ".join(
-                f"{kind} {calib[kind][95]:.3f}" for kind in ("aleatoric", "epistemic", "distance")
-            )
+            kinds = [k for k in ("aleatoric", "epistemic", "distance") if k in calib]
+            bars = ", ".join(f"{kind} {calib[kind][95]:.3f}" for kind in kinds)
             say(f"calibration on {calib['frames']} held-out governed frames, 0.95 quantile: {bars}")
         written = [path, path.with_suffix(".pt")]
         if DENSITY_KEY in metrics:

@@ -93,6 +93,7 @@ def test_weights_dir_without_the_model_is_one_line(
     # the run stops, but a nightly job still gets its summary with the reason
     run = json.loads((tmp_path / "o" / "run-summary.json").read_text())
     assert run["exit_code"] == 2 and "nowhere" in run["error"] and run["bags"] == []
+    assert run["failed"] == run["logs"] == 1
 
 
 def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> None:
