@@ -10,7 +10,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
-from audit.errors import AuditError
+from audit.errors import one_line_errors
 
 Handler = Callable[[argparse.Namespace], int]
 Setup = Callable[[argparse.ArgumentParser], None]
@@ -81,13 +81,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     args = parser.parse_args(args_list)
-    from datalog.errors import RuleError
-    from perception.errors import ModelError
-    from reports.errors import ReportError
-
     try:
         return int(args.func(args))
-    except (AuditError, RuleError, ModelError, ReportError) as err:
+    except Exception as err:
+        if not isinstance(err, one_line_errors()):
+            raise
         print(f"audit: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -21,7 +21,7 @@ import pandas as pd
 
 from audit import __version__
 from audit.config import AuditConfig
-from audit.errors import ConfigError, IngestError
+from audit.errors import ConfigError, IngestError, RunStopped, one_line_errors
 from audit.ingest import read_log
 from audit.ingest.tables import (
     LIGHT_CLAIM_COLUMNS,
@@ -549,7 +549,8 @@ def run_audit(
     """Audit every log and write its reports.
 
     A log that cannot be read or reported costs that log (its outcome carries the one-line
-    error); a config or rule-pack error is the same for every log and propagates.
+    error). A config, rule-pack or model error is the same for every log: it stops the run as
+    `RunStopped`, which carries the outcomes of the logs finished before it.
     """
     outcomes: list[BagOutcome] = []
     for path, name in zip(paths, output_names(paths)):
@@ -561,5 +562,9 @@ def run_audit(
         except (IngestError, ReportError) as err:
             outcomes.append(BagOutcome(path, None, error=str(err)))
             continue
+        except Exception as err:
+            if not isinstance(err, one_line_errors()):
+                raise
+            raise RunStopped(str(err), list(outcomes)) from err
         outcomes.append(BagOutcome(path, result, written=tuple(written)))
     return outcomes

@@ -203,10 +203,8 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)
 def run(args: argparse.Namespace) -> int:
-    from audit.errors import AuditError
+    from audit.errors import RunStopped
     from audit.pipeline import run_audit
-    from datalog.errors import RuleError
-    from perception.errors import ModelError
 
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
@@ -214,48 +212,59 @@ def run(args: argparse.Namespace) -> int:
     progress = _Progress(len(logs), args.quiet)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress)
-    except (AuditError, RuleError, ModelError) as err:
+    except RunStopped as stop:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
-        # nightly job still finds its summary, with the one line that says why
-        summary = _run_summary(2, logs, len(logs), 0, cfg, [])  # none counts as audited
-        _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(err)})
+        # nightly job still finds its summary: the logs done before it, and the line why
+        done = {o.path for o in stop.outcomes}
+        entries = [_bag_entry(o, cfg, args.out) for o in stop.outcomes]
+        entries += [
+            {"input": str(p), "status": "not audited", "error": str(stop)}
+            for p in logs
+            if p not in done
+        ]
+        failed = sum(b["status"] != "ok" for b in entries)
+        with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in entries)
+        summary = _run_summary(2, logs, failed, with_findings, cfg, entries)
+        _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(stop)})
         raise
     finally:
         progress.close()
     bags: list[dict[str, Any]] = []
-    failed = with_findings = 0
     for outcome in outcomes:
+        bags.append(_bag_entry(outcome, cfg, args.out))
         result = outcome.result
         if result is None:
-            failed += 1
             print(f"audit: error: {outcome.error}", file=sys.stderr)
-            bags.append({"input": str(outcome.path), "status": "failed", "error": outcome.error})
-            continue
-        counted = result.count_at_or_above(cfg.report.min_severity)
-        with_findings += counted > 0
-        bags.append(
-            {
-                "input": str(outcome.path),
-                "status": "ok",
-                "bag": result.report.bag,
-                "output": str(args.out / result.report.bag),
-                "findings": len(result.findings),
-                "findings_at_or_above_threshold": counted,
-                "frames": result.n_frames,
-                "frames_reasoned": result.frames_reasoned,
-                "seconds": round(sum(result.timings_s.values()), 3),
-            }
-        )
-        if not args.quiet:
+        elif not args.quiet:
             print(
                 f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
                 f"frames -> {args.out / result.report.bag}/report.md",
                 file=sys.stderr,
             )
+    failed = sum(b["status"] != "ok" for b in bags)
+    with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in bags)
     code = 2 if failed else (1 if with_findings else 0)
     summary = _run_summary(code, logs, failed, with_findings, cfg, bags)
     _write_json_atomic(args.out / "run-summary.json", summary)
     return code
+
+
+def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
+    """One log's line in run-summary.json."""
+    result = outcome.result
+    if result is None:
+        return {"input": str(outcome.path), "status": "failed", "error": outcome.error}
+    return {
+        "input": str(outcome.path),
+        "status": "ok",
+        "bag": result.report.bag,
+        "output": str(out / result.report.bag),
+        "findings": len(result.findings),
+        "findings_at_or_above_threshold": result.count_at_or_above(cfg.report.min_severity),
+        "frames": result.n_frames,
+        "frames_reasoned": result.frames_reasoned,
+        "seconds": round(sum(result.timings_s.values()), 3),
+    }
 
 
 def _run_summary(

@@ -307,37 +307,6 @@ def _describe(
     return shlex.join(parts)
 
 
-# CLI glue: `audit/train_command.py` registers `train` with these (see audit.cli.command).
-TRAIN_HELP = "Train a perception model on generated bags (weights + JSON config)."
-
-
-def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", help="registered model name (see `audit list-models`)")
-    p.add_argument("--bags", nargs="+", type=Path, required=True, help="training logs")
-    p.add_argument("--out", type=Path, default=None, help="folder (default perception/weights)")
-    p.add_argument("--epochs", type=int, default=TrainConfig.epochs, help="default %(default)s")
-    p.add_argument("--seed", type=int, default=TrainConfig.seed, help="same seed, same weights")
-    p.add_argument("--batch", type=int, default=TrainConfig.batch, help="default %(default)s")
-    p.add_argument("--lr", type=float, default=TrainConfig.lr, help="peak one-cycle rate")
-    p.add_argument(
-        "--anneal-epochs",
-        type=int,
-        default=TrainConfig.anneal_epochs,
-        help="epochs over which the KL weight grows to 1 (lambda_t = min(1, t / T))",
-    )
-    p.add_argument("--stride", type=int, default=1, help="use every Nth camera frame")
-    p.add_argument(
-        "--ood-weight",
-        type=float,
-        default=TrainConfig.ood_weight,
-        help="traffic-light models: weight of the zero-evidence loss on corrupted copies of "
-        "the training images (outlier exposure; default %(default)s, off)",
-    )
-    p.add_argument(
-        "--threads", type=int, default=TrainConfig.threads, help="torch CPU threads (default 2)"
-    )
-
-
 def run_train(args: argparse.Namespace) -> int:
     if min(args.epochs, args.batch, args.stride, args.threads) < 1:
         raise ConfigError("audit train: --epochs, --batch, --stride and --threads must be >= 1")

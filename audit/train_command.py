@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from audit.cli import command
-from audit.train import TRAIN_HELP, add_train_arguments, run_train
+from audit.train_args import TRAIN_HELP, add_train_arguments
 
 _EPILOG = """\
 examples:
@@ -26,4 +26,6 @@ def _setup(p: argparse.ArgumentParser) -> None:
 
 @command("train", TRAIN_HELP, _setup)
 def train(args: argparse.Namespace) -> int:
+    from audit.train import run_train  # torch: only when training
+
     return run_train(args)

@@ -166,6 +166,53 @@ def test_python_dash_m_works() -> None:
     assert proc.returncode == 0 and "simulate" in proc.stdout
 
 
+def test_an_audit_without_perception_never_loads_torch(tmp_path: Path) -> None:
+    """torch costs about 2 s to import: the CLI and a plain audit must not pay it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from audit.cli import main; "
+        f"rc = main([{str(SAMPLES / 'clean_grid.bag')!r}, '--out', {str(tmp_path)!r}, '--quiet']); "
+        "print(rc, 'torch' in sys.modules)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.split() == ["0", "False"]
+
+
+def test_a_run_stopped_midway_still_lists_what_was_done(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import audit.pipeline
+    from audit.errors import ConfigError
+
+    real = audit.pipeline.audit_bag
+    calls: list[Path] = []
+
+    def second_fails(path: Path, *args: object, **kwargs: object) -> object:
+        calls.append(path)
+        if len(calls) == 2:
+            raise ConfigError("model x: weights not found")
+        return real(path, *args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(audit.pipeline, "audit_bag", second_fails)
+    logs = [SAMPLES / "clean_grid.bag", SAMPLES / "town_grid_100.bag", SAMPLES / "clean_grid.mcap"]
+    assert main([*map(str, logs), "--out", str(tmp_path), "--quiet"]) == 2
+    _one_error_line(capsys.readouterr().err)
+    run = json.loads((tmp_path / "run-summary.json").read_text())
+    assert run["exit_code"] == 2 and "weights not found" in run["error"]
+    assert [b["status"] for b in run["bags"]] == ["ok", "not audited", "not audited"]
+    assert run["failed"] == 2 and run["bags"][0]["findings"] == 0
+
+
+def test_train_option_defaults_are_the_training_config_defaults() -> None:
+    from audit.train_args import TRAIN_DEFAULTS
+    from perception.train import TrainConfig
+
+    for key, value in TRAIN_DEFAULTS.items():
+        assert getattr(TrainConfig, key) == value, key
+
+
 def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:
     bag, mcap = SAMPLES / "clean_grid.bag", SAMPLES / "clean_grid.mcap"
     assert main([str(bag), str(mcap), "--out", str(tmp_path), "--quiet"]) == 0

@@ -10,7 +10,8 @@ import torch
 
 import audit.train
 from audit.errors import ConfigError
-from audit.train import add_train_arguments, run_train
+from audit.train import run_train
+from audit.train_args import add_train_arguments
 from perception.errors import ModelError
 from perception.evidential import dirichlet_alpha, epistemic_uncertainty, zero_evidence_loss
 from perception.synthetic import traffic_light_images

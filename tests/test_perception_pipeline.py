@@ -92,7 +92,8 @@ def test_weights_dir_without_the_model_is_one_line(
     assert len(err.splitlines()) == 1 and "nowhere" in err and "Traceback" not in err
     # the run stops, but a nightly job still gets its summary with the reason
     run = json.loads((tmp_path / "o" / "run-summary.json").read_text())
-    assert run["exit_code"] == 2 and "nowhere" in run["error"] and run["bags"] == []
+    assert run["exit_code"] == 2 and "nowhere" in run["error"]
+    assert [b["status"] for b in run["bags"]] == ["not audited"]
     assert run["failed"] == run["logs"] == 1
 
 

@@ -13,13 +13,13 @@ import pytest
 from audit.errors import ConfigError, IngestError
 from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
 from audit.train import (
-    add_train_arguments,
     behaviour_samples,
     light_dataset,
     red_labels,
     run_train,
     train_command,
 )
+from audit.train_args import add_train_arguments
 from perception import calibrated_threshold, default_config, load_light_model
 from perception.raster import RASTER_CHANNELS, RasterSpec
 from tests.bagfactory import BagSpec, write_bag

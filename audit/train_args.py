@@ -1,0 +1,49 @@
+"""The options of `audit train`, without torch: building the CLI must not import it (about
+2 s on every `audit` command); `audit/train_command.py` registers the command with these."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+TRAIN_HELP = "Train a perception model on generated bags (weights + JSON config)."
+
+# perception.train.TrainConfig's defaults, repeated so that building the CLI does not import
+# torch (about 2 s on every `audit` command); tests/test_cli.py checks that they agree.
+TRAIN_DEFAULTS = {
+    "epochs": 12,
+    "seed": 0,
+    "batch": 64,
+    "lr": 2e-3,
+    "anneal_epochs": 10,
+    "ood_weight": 0.0,
+    "threads": 2,
+}
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    d = TRAIN_DEFAULTS
+    p.add_argument("model", help="registered model name (see `audit list-models`)")
+    p.add_argument("--bags", nargs="+", type=Path, required=True, help="training logs")
+    p.add_argument("--out", type=Path, default=None, help="folder (default perception/weights)")
+    p.add_argument("--epochs", type=int, default=d["epochs"], help="default %(default)s")
+    p.add_argument("--seed", type=int, default=d["seed"], help="same seed, same weights")
+    p.add_argument("--batch", type=int, default=d["batch"], help="default %(default)s")
+    p.add_argument("--lr", type=float, default=d["lr"], help="peak one-cycle rate")
+    p.add_argument(
+        "--anneal-epochs",
+        type=int,
+        default=d["anneal_epochs"],
+        help="epochs over which the KL weight grows to 1 (lambda_t = min(1, t / T))",
+    )
+    p.add_argument("--stride", type=int, default=1, help="use every Nth camera frame")
+    p.add_argument(
+        "--ood-weight",
+        type=float,
+        default=d["ood_weight"],
+        help="traffic-light models: weight of the zero-evidence loss on corrupted copies of "
+        "the training images (outlier exposure; default %(default)s, off)",
+    )
+    p.add_argument(
+        "--threads", type=int, default=d["threads"], help="torch CPU threads (default 2)"
+    )
