@@ -15,7 +15,9 @@ examples:
 
 Labels come from the ground-truth topics (/ground_truth/traffic_light, the tracks' own
 trajectories for behaviour); the weights and their JSON config (input size, normalisation,
-labels, sha256, this command, validation metrics) are written together.
+labels, sha256, this command, validation metrics) are written together. A traffic-light model
+also gets its feature density (<name>.density.npz) and, in the JSON, the calibration of its
+uncertainty on the held-out frames ([invoke] threshold = "calibrated" reads it).
 """
 
 
