@@ -4,7 +4,8 @@
 
 Simulates (once, cached) two held-out towns (grid seed 12, 60 s, 100 vehicles; spider seed 31,
 90 s, 150 vehicles; neither network nor seed is among the training bags 301 to 305) in clear
-weather, rain, fog and night, then runs `audit eval --perception` over the eight logs once per
+weather, rain, fog, night and under camera noise (`--weather noise`, the paper's setting for its
+uncertainty experiment), then runs `audit eval --perception` over the ten logs once per
 invocation setup and prints its three tables (per system, F1 gain kept, uncertainty on wrong
 and right frames). Each setup's files land in <out>/eval_<setup>/.
 """
@@ -17,7 +18,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-WEATHERS = ("clear", "rain", "fog", "night")
+WEATHERS = ("clear", "rain", "fog", "night", "noise")
 TOWNS: dict[str, list[str]] = {
     "grid12": ["--scenario", "intersection", "--network", "grid", "--vehicles", "100",
                "--duration", "60", "--seed", "12"],

@@ -20,6 +20,7 @@ class Weather(StrEnum):
     RAIN = "rain"
     FOG = "fog"
     NIGHT = "night"
+    NOISE = "noise"  # clear weather, strong camera sensor noise (the paper's noise setting)
 
 
 class NetworkKind(StrEnum):

@@ -10,6 +10,7 @@ about colour under weather, not about sub-pixel blobs).
 Weather is meant to make a classifier trained on clear pictures err often: rain (streaks,
 blur, road reflections, red pushed toward orange), fog (contrast loss with distance, lamps
 whitened), night (darkness, glare around lamps and headlights, sensor noise, sodium tint).
+`noise` is clear weather under strong Gaussian sensor noise (the paper's noise setting).
 """
 
 from __future__ import annotations
@@ -27,6 +28,9 @@ from audit.sim.world import GREEN, RED, YELLOW, Frame, LightGroup
 CAM_HEIGHT_M = 1.5
 HEAD_SCALE = 3.0  # light heads drawn larger than life (see module doc)
 MAX_DEPTH_M = 120.0
+# `noise`: the paper's uncertainty experiment applied noise to the light detector's input;
+# here per-pixel Gaussian sensor noise on the clear picture, in grey levels (before JPEG)
+NOISE_SIGMA = 60.0
 _LAMP_BGR = {RED: (40, 40, 255), YELLOW: (30, 200, 255), GREEN: (90, 255, 60)}
 _DIM_BGR = (40, 40, 40)
 
@@ -77,6 +81,7 @@ class Renderer:
             Weather.RAIN: (150, 145, 140),
             Weather.FOG: (200, 200, 200),
             Weather.NIGHT: (60, 30, 20),
+            Weather.NOISE: (235, 200, 150),
         }[self.weather]
         ramp = np.linspace(0.8, 1.0, horizon)[:, None, None]
         img[:horizon] = (ramp * np.array(sky)[None, None, :]).astype(np.uint8)
@@ -150,6 +155,8 @@ class Renderer:
             return _rain(img, rng)
         if w is Weather.FOG:
             return _fog(img, rng, self.cam)
+        if w is Weather.NOISE:
+            return _noise(img, rng, NOISE_SIGMA)
         return _night(img, rng)
 
 
