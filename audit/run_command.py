@@ -222,9 +222,7 @@ def run(args: argparse.Namespace) -> int:
             for p in logs
             if p not in done
         ]
-        failed = sum(b["status"] != "ok" for b in entries)
-        with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in entries)
-        summary = _run_summary(2, logs, failed, with_findings, cfg, entries)
+        summary = _run_summary(logs, cfg, entries, stopped=True)
         _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(stop)})
         raise
     finally:
@@ -241,12 +239,9 @@ def run(args: argparse.Namespace) -> int:
                 f"frames -> {args.out / result.report.bag}/report.md",
                 file=sys.stderr,
             )
-    failed = sum(b["status"] != "ok" for b in bags)
-    with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in bags)
-    code = 2 if failed else (1 if with_findings else 0)
-    summary = _run_summary(code, logs, failed, with_findings, cfg, bags)
+    summary = _run_summary(logs, cfg, bags)
     _write_json_atomic(args.out / "run-summary.json", summary)
-    return code
+    return int(summary["exit_code"])
 
 
 def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
@@ -268,13 +263,12 @@ def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
 
 
 def _run_summary(
-    code: int,
-    logs: Sequence[Path],
-    failed: int,
-    with_findings: int,
-    cfg: AuditConfig,
-    bags: list[dict[str, Any]],
+    logs: Sequence[Path], cfg: AuditConfig, bags: list[dict[str, Any]], *, stopped: bool = False
 ) -> dict[str, Any]:
+    """run-summary.json from the per-log entries; a stopped run exits 2 whatever they say."""
+    failed = sum(b["status"] != "ok" for b in bags)
+    with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in bags)
+    code = 2 if stopped or failed else (1 if with_findings else 0)
     return {
         "exit_code": code,
         "logs": len(logs),
