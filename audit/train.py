@@ -57,28 +57,27 @@ class Dataset:
     governed: np.ndarray | None = None  # light: bool, a light governs the ego on that frame
 
 
-def red_labels(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
-    """Per camera frame: 1 red, 0 not red, -1 no ground truth for that frame."""
-    out = np.full(len(frames), -1, dtype=np.int64)
+def _truth_at(
+    truth: pd.DataFrame | None, frames: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(known, has_light, red) per camera frame from /ground_truth/traffic_light; has_light and
+    red are False where the truth has no row for the frame (known False)."""
+    n = len(frames)
+    known, has, red = np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
     if truth is None or truth.empty:
-        return out
+        return known, has, red
     by_frame = truth.drop_duplicates("frame").set_index("frame")
     known = np.isin(frames, by_frame.index.to_numpy())
     rows = by_frame.loc[frames[known]]
-    red = rows["has_light"].to_numpy(dtype=bool) & (rows["state"].to_numpy() == LightState.RED)
-    out[known] = red.astype(np.int64)
-    return out
+    has[known] = rows["has_light"].to_numpy(dtype=bool)
+    red[known] = has[known] & (rows["state"].to_numpy() == LightState.RED)
+    return known, has, red
 
 
-def governed_mask(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
-    """Per camera frame: True where the ground truth says a light governs the ego."""
-    out = np.zeros(len(frames), dtype=bool)
-    if truth is None or truth.empty:
-        return out
-    by_frame = truth.drop_duplicates("frame").set_index("frame")
-    known = np.isin(frames, by_frame.index.to_numpy())
-    out[known] = by_frame.loc[frames[known], "has_light"].to_numpy(dtype=bool)
-    return out
+def red_labels(truth: pd.DataFrame | None, frames: np.ndarray) -> np.ndarray:
+    """Per camera frame: 1 red, 0 not red, -1 no ground truth for that frame."""
+    known, _, red = _truth_at(truth, frames)
+    return np.where(known, red.astype(np.int64), -1)
 
 
 def _read(path: Path, topics: Mapping[Role, str]) -> LogTables:
@@ -106,11 +105,11 @@ def light_dataset(
             raise IngestError(f"{path}: no ground truth on role {Role.TRUTH_LIGHT.value}")
         first = len(labels)
         for frames, batch in tables.camera.iter_batches(256):
-            y = red_labels(tables.truth_light, frames)
-            ok = (y >= 0) & (frames % stride == 0)
+            known, has_light, red = _truth_at(tables.truth_light, frames)
+            ok = known & (frames % stride == 0)
             images.append(resize_images(batch[ok], config.input_height, config.input_width))
-            labels.append(y[ok])
-            governed.append(governed_mask(tables.truth_light, frames)[ok])
+            labels.append(red[ok].astype(np.int64))
+            governed.append(has_light[ok])
             groups.append(b * 1_000_000 + frames[ok] // BLOCK_FRAMES)
         if say:
             mine = np.concatenate(labels[first:]) if labels[first:] else np.zeros(0)
