@@ -62,6 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (help_text, setup, handler) in COMMANDS.items():
         p = sub.add_parser(
             name,
+            # Without it argparse builds the prog from the custom usage above
+            # ("audit COMMAND [options] train").
+            prog=f"audit {name}",
             help=help_text,
             description=help_text,
             formatter_class=argparse.RawDescriptionHelpFormatter,

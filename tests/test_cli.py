@@ -145,6 +145,14 @@ def test_every_command_has_help() -> None:
         assert help_text.strip()
 
 
+def test_each_command_usage_names_the_command(capsys: pytest.CaptureFixture[str]) -> None:
+    for name in COMMANDS:
+        with pytest.raises(SystemExit):
+            main([name, "--help"])
+        first = capsys.readouterr().out.splitlines()[0]
+        assert first.startswith(f"usage: audit {name} "), first
+
+
 def test_list_rules_and_explain(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["list-rules"]) == 0
     out = capsys.readouterr().out
