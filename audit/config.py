@@ -116,6 +116,10 @@ class ReportConfig:
     min_severity: str = "warning"  # findings below it do not count for the exit code
     birdseye: bool = True
     max_pictures: int = 50
+    # Firings of one rule on one claim source with at most this many seconds without a firing
+    # between them make one finding (its coverage says how much of the span fired). 0: every
+    # gap splits. Flickering claims (an offline model's) otherwise give one finding per blip.
+    merge_gap_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -154,7 +158,10 @@ _CHOICES = {
 }
 
 
-_RANGES = {("invoke", "calibrated_quantile"): (0.0, 1.0)}
+_RANGES = {
+    ("invoke", "calibrated_quantile"): (0.0, 1.0),
+    ("report", "merge_gap_s"): (0.0, 3600.0),
+}
 
 
 def parse_topic_overrides(items: list[str] | tuple[str, ...]) -> dict[Role, str]:

@@ -8,6 +8,7 @@ sequential driver the CLI uses, and writes each bag's reports.
 from __future__ import annotations
 
 import dataclasses
+import math
 import platform
 import time
 from collections import Counter
@@ -146,6 +147,13 @@ def audit_bag_modes(
     return results
 
 
+def merge_gap_frames(merge_gap_s: float, period_s: float) -> int:
+    """`[report] merge_gap_s` as the number of silent frames a finding may bridge."""
+    if merge_gap_s <= 0 or period_s <= 0:
+        return 0
+    return int(math.floor(merge_gap_s / period_s + 1e-6))
+
+
 @dataclass(frozen=True)
 class _Shared:
     """What every invocation mode of one log shares (`audit_bag_modes`)."""
@@ -171,7 +179,8 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     derivations = reason(facts, s.packs, frames_per_kb=cfg.frames_per_kb, workers=cfg.workers)
     clock.lap("reasoning")
     stamps = tables.stamps_ns
-    findings = build_findings(tables.bag, derivations, stamps, facts, s.packs)
+    gap = merge_gap_frames(cfg.report.merge_gap_s, frame_period_s(tables))
+    findings = build_findings(tables.bag, derivations, stamps, facts, s.packs, gap_frames=gap)
     verdicts = frame_verdicts(derivations, facts, stamps)
     clock.lap("findings")
 

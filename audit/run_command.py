@@ -95,6 +95,13 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         "default), 'calibrated' (a quantile of the model's uncertainty on its own "
         "validation frames) or a number",
     )
+    p.add_argument(
+        "--merge-gap",
+        type=float,
+        metavar="SECONDS",
+        help="join firings of one rule on one source at most this far apart into one "
+        "finding ([report] merge_gap_s, default 0: every silent frame splits)",
+    )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -134,6 +141,11 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
                 ) from None
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
     changes["invoke"] = invoke
+    merge_gap = getattr(args, "merge_gap", None)
+    if merge_gap is not None:
+        if not 0.0 <= merge_gap <= 3600.0:
+            raise ConfigError(f"--merge-gap {merge_gap}: expected seconds in [0, 3600]")
+        changes["report"] = dataclasses.replace(cfg.report, merge_gap_s=merge_gap)
     if getattr(args, "workers", None) is not None:
         if args.workers < 1:
             raise ConfigError("--workers must be at least 1")

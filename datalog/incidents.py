@@ -76,6 +76,13 @@ def _fill(template: str, fields: Mapping[str, str]) -> str:
         raise RuleError(f"explanation template {template!r}: {err}") from err
 
 
+def _bridged(firing: int, span: int) -> str:
+    """Said of an incident that bridged silent frames (`gap_frames` > 0)."""
+    if firing >= span:
+        return ""
+    return f" The rule fired on {firing} of these {span} frames."
+
+
 def _finding(
     bag: str,
     pack: RulePack,
@@ -117,7 +124,7 @@ def _finding(
         claimed=spec.claimed,
         inferred=spec.inferred,
         confidence=confidence,
-        explanation=_fill(spec.explanation, fields),
+        explanation=_fill(spec.explanation, fields) + _bridged(len(run), last - first + 1),
         severity=spec.severity,
         chain=chain,
         evidence=evidence,

@@ -13,7 +13,7 @@ import pytest
 
 from audit.config import AuditConfig, config_from_mapping
 from audit.errors import ConfigError
-from audit.pipeline import _frames_to_reason
+from audit.pipeline import _frames_to_reason, audit_bag, merge_gap_frames
 from audit.run_command import _write_json_atomic, build_config
 from reports.errors import ReportError
 
@@ -55,3 +55,37 @@ def test_uncertainty_spread_wider_than_the_log() -> None:
     tables = cast(Any, SimpleNamespace(stamps_ns=stamps))
     frames = _frames_to_reason(tables, cfg, np.array([0.1, 0.9, 0.1, np.nan, 0.1]))
     assert frames is not None and frames.tolist() == [0, 1, 2, 4]
+
+
+def test_merge_gap_from_config_and_option() -> None:
+    assert config_from_mapping({"report": {"merge_gap_s": 1.5}}).report.merge_gap_s == 1.5
+    with pytest.raises(ConfigError, match="merge_gap_s"):
+        config_from_mapping({"report": {"merge_gap_s": -1}})
+    assert build_config(argparse.Namespace(merge_gap=2.0)).report.merge_gap_s == 2.0
+    for bad in (-0.5, float("nan")):
+        with pytest.raises(ConfigError, match="--merge-gap"):
+            build_config(argparse.Namespace(merge_gap=bad))
+
+
+def test_merge_gap_in_frames() -> None:
+    assert merge_gap_frames(0.0, 0.1) == 0
+    assert merge_gap_frames(1.0, 0.1) == 10  # ten silent frames at 10 Hz
+    assert merge_gap_frames(0.05, 0.1) == 0
+    assert merge_gap_frames(0.3, 0.1) == 3  # not 2 through 0.3 / 0.1 = 2.9999...
+
+
+def test_a_wide_merge_gap_leaves_one_finding_per_rule_and_source(tmp_path: Path) -> None:
+    bag = Path(__file__).parent.parent / "sample_bags" / "mixed_town.bag"
+    split = audit_bag(bag, AuditConfig()).findings
+    cfg = AuditConfig()
+    cfg = dataclasses.replace(cfg, report=dataclasses.replace(cfg.report, merge_gap_s=3600.0))
+    joined = audit_bag(bag, cfg).findings
+    pairs = {(f.rule_id, f.source) for f in split}
+    assert len(split) > len(pairs)  # the log has two incidents of one rule on one source
+    assert {(f.rule_id, f.source) for f in joined} == pairs and len(joined) == len(pairs)
+    for f in joined:
+        parts = [g for g in split if (g.rule_id, g.source) == (f.rule_id, f.source)]
+        assert (f.first_frame, f.last_frame) == (
+            min(g.first_frame for g in parts),
+            max(g.last_frame for g in parts),
+        )

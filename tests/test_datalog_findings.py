@@ -49,6 +49,8 @@ def test_gap_parameter_joins_runs_and_lowers_coverage() -> None:
     found = findings_of(two_incidents(), gap_frames=3)
     assert [(f.first_frame, f.last_frame) for f in found] == [(120, 150)]
     assert found[0].evidence["coverage"] == pytest.approx(28 / 31, abs=1e-4)
+    assert found[0].explanation.endswith(" The rule fired on 28 of these 31 frames.")
+    assert "The rule fired on" not in findings_of(two_incidents())[0].explanation
 
 
 def test_evidence_and_explanation_come_from_the_witness_facts() -> None:
