@@ -119,7 +119,8 @@ class ReportConfig:
     # Firings of one rule on one claim source with at most this many seconds without a firing
     # between them make one finding (its coverage says how much of the span fired). 0: every
     # gap splits. Flickering claims (an offline model's) otherwise give one finding per blip.
-    merge_gap_s: float = 0.0
+    # 1 s changes no finding on the sample and held-out label logs (docs/findings.md).
+    merge_gap_s: float = 1.0
 
 
 @dataclass(frozen=True)

@@ -151,7 +151,7 @@ def merge_gap_frames(merge_gap_s: float, period_s: float) -> int:
     """`[report] merge_gap_s` as the number of silent frames a finding may bridge."""
     if merge_gap_s <= 0 or period_s <= 0:
         return 0
-    return int(math.floor(merge_gap_s / period_s + 1e-6))
+    return math.floor(merge_gap_s / period_s + 1e-6)
 
 
 @dataclass(frozen=True)

@@ -100,7 +100,7 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         type=float,
         metavar="SECONDS",
         help="join firings of one rule on one source at most this far apart into one "
-        "finding ([report] merge_gap_s, default 0: every silent frame splits)",
+        "finding ([report] merge_gap_s, default 1.0; 0: every silent frame splits)",
     )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
     p.add_argument("--quiet", action="store_true", help="no progress output")

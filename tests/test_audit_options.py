@@ -76,10 +76,14 @@ def test_merge_gap_in_frames() -> None:
 
 def test_a_wide_merge_gap_leaves_one_finding_per_rule_and_source(tmp_path: Path) -> None:
     bag = Path(__file__).parent.parent / "sample_bags" / "mixed_town.bag"
-    split = audit_bag(bag, AuditConfig()).findings
     cfg = AuditConfig()
-    cfg = dataclasses.replace(cfg, report=dataclasses.replace(cfg.report, merge_gap_s=3600.0))
-    joined = audit_bag(bag, cfg).findings
+
+    def gap(seconds: float) -> AuditConfig:
+        return dataclasses.replace(cfg, report=dataclasses.replace(cfg.report, merge_gap_s=seconds))
+
+    split = audit_bag(bag, gap(0.0)).findings
+    assert audit_bag(bag, cfg).findings == split  # the default 1 s joins nothing here
+    joined = audit_bag(bag, gap(3600.0)).findings
     pairs = {(f.rule_id, f.source) for f in split}
     assert len(split) > len(pairs)  # the log has two incidents of one rule on one source
     assert {(f.rule_id, f.source) for f in joined} == pairs and len(joined) == len(pairs)

@@ -171,6 +171,19 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     assert (
         "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
     )
+    # the model flickers in rain: merged (the default 1 s), its firings make far fewer findings
+    split = tmp_path / "split"
+    args = [str(rain), "--perception", "--merge-gap", "0", "--out", str(split), "--quiet"]
+    assert main(args) == 1
+
+    def offline(folder: Path) -> pd.DataFrame:
+        table = pd.read_csv(folder / "town_spider_200_rain" / "findings.csv")
+        return table[table["source"] == "offline/traffic_light"]
+
+    merged, apart = offline(tmp_path), offline(split)
+    assert 0 < len(merged) < len(apart) / 2
+    assert merged["first_frame"].min() == apart["first_frame"].min()
+    assert merged["last_frame"].max() == apart["last_frame"].max()
 
 
 def test_both_modes_from_one_run_equal_two_separate_audits() -> None:
