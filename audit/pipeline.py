@@ -547,6 +547,7 @@ def output_names(paths: Sequence[Path]) -> list[str]:
 class ProgressSink(Protocol):
     def start(self, path: Path) -> None: ...
     def __call__(self, stage: str) -> None: ...
+    def finish(self, outcome: BagOutcome) -> None: ...  # each log as it ends, ok or failed
 
 
 def run_audit(
@@ -569,11 +570,14 @@ def run_audit(
             result = audit_bag(path, cfg, progress, bag_name=name)
             written = write_reports(out, result.report, options=write_options(cfg))
         except (IngestError, ReportError) as err:
-            outcomes.append(BagOutcome(path, None, error=str(err)))
-            continue
+            outcome = BagOutcome(path, None, error=str(err))
         except Exception as err:
             if not isinstance(err, one_line_errors()):
                 raise
             raise RunStopped(str(err), list(outcomes)) from err
-        outcomes.append(BagOutcome(path, result, written=tuple(written)))
+        else:
+            outcome = BagOutcome(path, result, written=tuple(written))
+        outcomes.append(outcome)
+        if progress is not None:
+            progress.finish(outcome)
     return outcomes

@@ -160,10 +160,11 @@ class _Progress:
     """Progress on stderr: a tqdm bar over the logs when stderr is a terminal, else one line
     per stage (what a nightly job's log file wants). `quiet` silences both."""
 
-    def __init__(self, total: int, quiet: bool) -> None:
+    def __init__(self, total: int, quiet: bool, out: Path = Path(".")) -> None:
         from tqdm import tqdm
 
         self.quiet = quiet
+        self.out = out
         self.total = total
         self.index = 0
         self.name = ""
@@ -196,6 +197,20 @@ class _Progress:
             flush=True,
         )
 
+    def finish(self, outcome: Any) -> None:
+        """One line per log as it ends: its error, or (unless quiet) where its report is."""
+        result = outcome.result
+        if result is None:
+            line = f"audit: error: {outcome.error}"
+        elif self.quiet:
+            return
+        else:
+            line = (
+                f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
+                f"frames -> {self.out / result.report.bag}/report.md"
+            )
+        self.bar.write(line, file=sys.stderr)
+
     def close(self) -> None:
         if self.index:
             self.bar.update(1)
@@ -221,7 +236,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
     _ensure_out(args.out)
-    progress = _Progress(len(logs), args.quiet)
+    progress = _Progress(len(logs), args.quiet, args.out)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress)
     except RunStopped as stop:
@@ -239,20 +254,16 @@ def run(args: argparse.Namespace) -> int:
         raise
     finally:
         progress.close()
-    bags: list[dict[str, Any]] = []
-    for outcome in outcomes:
-        bags.append(_bag_entry(outcome, cfg, args.out))
-        result = outcome.result
-        if result is None:
-            print(f"audit: error: {outcome.error}", file=sys.stderr)
-        elif not args.quiet:
-            print(
-                f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
-                f"frames -> {args.out / result.report.bag}/report.md",
-                file=sys.stderr,
-            )
+    bags = [_bag_entry(outcome, cfg, args.out) for outcome in outcomes]
     summary = _run_summary(logs, cfg, bags)
     _write_json_atomic(args.out / "run-summary.json", summary)
+    if not args.quiet and len(logs) > 1:
+        print(
+            f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
+            f"({summary['logs_with_findings']} with findings), {summary['failed']} failed "
+            f"-> {args.out / 'run-summary.json'}",
+            file=sys.stderr,
+        )
     return int(summary["exit_code"])
 
 

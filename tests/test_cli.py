@@ -92,6 +92,23 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     _one_error_line(capsys.readouterr().err)
 
 
+def test_each_log_is_reported_as_it_ends(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(b"#ROSBAG V2.0\nnot really")
+    clean = SAMPLES / "clean_grid.bag"
+    assert main([str(broken), str(clean), "--out", str(tmp_path / "o")]) == 2
+    lines = capsys.readouterr().err.splitlines()
+    error = next(i for i, line in enumerate(lines) if line.startswith("audit: error: "))
+    second = next(i for i, line in enumerate(lines) if line.startswith("[2/2] clean_grid.bag"))
+    assert error < second  # not held back until the whole run is over
+    assert f"{clean}: 0 finding(s) in " in lines[-2]
+    assert lines[-1] == (
+        f"2 logs: 1 audited (0 with findings), 1 failed -> {tmp_path / 'o' / 'run-summary.json'}"
+    )
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
