@@ -180,24 +180,54 @@ def behaviour_samples(
     )
 
 
+BEHAVIOUR_LABELS = ("auto", "truth", "trajectory")
+
+
+def _behaviour_events(
+    path: Path, tables: LogTables, labels: str, signals: SignalConfig | None
+) -> tuple[pd.DataFrame, str]:
+    """The events to label rasters with, and where they came from: the simulator's answer key
+    (`<stem>.behaviours.csv`, what SUMO knows) or the trajectory rules of `build_events`."""
+    from audit.signals.events import build_events  # local: signals is a sibling floor's work
+    from audit.sim.truth import behaviours_path, read_behaviours
+
+    if labels not in BEHAVIOUR_LABELS:
+        raise ConfigError(f"--labels {labels!r}: expected one of {', '.join(BEHAVIOUR_LABELS)}")
+    key = behaviours_path(path)
+    if labels == "truth" or (labels == "auto" and key.is_file()):
+        try:
+            truth = read_behaviours(key)
+        except FileNotFoundError:
+            raise ConfigError(
+                f"{path}: --labels truth needs {key.name} beside the log (written by "
+                "`audit simulate`); use --labels trajectory for logs without one"
+            ) from None
+        except (OSError, ValueError) as err:
+            raise ConfigError(f"{key}: cannot read the behaviour answer key ({err})") from err
+        return truth.assign(event_id=np.arange(len(truth), dtype=np.int64)), key.name
+    return build_events(tables, signals or SignalConfig()), "trajectory events"
+
+
 def behaviour_dataset(
     bags: Sequence[Path],
     config: ModelConfig,
     *,
     topics: Mapping[Role, str] | None = None,
     signals: SignalConfig | None = None,
+    labels: str = "auto",
     say: Say | None = None,
 ) -> Dataset:
-    from audit.signals.events import build_events  # local: signals is a sibling floor's work
-
     spec = RasterSpec(config.input_height, float(config.arch.get("resolution_m", 0.5)))
     parts = []
     for b, path in enumerate(bags):
         tables = _read(Path(path), topics or {})
-        events = build_events(tables, signals or SignalConfig())
+        events, origin = _behaviour_events(Path(path), tables, labels, signals)
         parts.append(behaviour_samples(tables, events, spec, b))
         if say:
-            say(f"{path}: {len(parts[-1][1])} behaviour samples from {len(events)} events")
+            say(
+                f"{path}: {len(parts[-1][1])} behaviour samples from {len(events)} events "
+                f"({origin})"
+            )
     x, y, g = (np.concatenate([p[i] for p in parts]) for i in range(3))
     if not len(y):
         raise IngestError(f"no behaviour events in {', '.join(map(str, bags))}")
@@ -225,6 +255,7 @@ def train_command(
     train: TrainConfig | None = None,
     topics: Mapping[Role, str] | None = None,
     stride: int = 1,
+    labels: str = "auto",
     command_line: str = "",
     say: Say | None = print,
 ) -> TrainReport:
@@ -249,7 +280,7 @@ def train_command(
             data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
         )
     else:
-        data = behaviour_dataset(bags, cfg, topics=topics, say=say)
+        data = behaviour_dataset(bags, cfg, topics=topics, labels=labels, say=say)
         trained, report = _train_behaviour(
             data.inputs, data.labels, train, epoch_line, name=model, groups=data.groups
         )
@@ -259,7 +290,7 @@ def train_command(
             trained.density = _fit_density(trained, data, train)
             metrics[DENSITY_KEY] = save_density(trained.density, model, out)
         metrics[CALIBRATION_KEY] = _light_calibration(trained, data, train)
-    command = command_line or _describe(model, bags, out, train, stride)
+    command = command_line or _describe(model, bags, out, train, stride, labels)
     path = save_model(trained, out, training_command=command, metrics=metrics)
     if say:
         say(_format_report(report))
@@ -294,7 +325,12 @@ def _light_calibration(model: Model, data: Dataset, train: TrainConfig) -> dict[
 
 
 def _describe(
-    model: str, bags: Sequence[Path], out: Path | None, train: TrainConfig, stride: int
+    model: str,
+    bags: Sequence[Path],
+    out: Path | None,
+    train: TrainConfig,
+    stride: int,
+    labels: str = "auto",
 ) -> str:
     parts = ["audit", "train", model, "--bags", *map(str, bags)]
     if out is not None:
@@ -303,6 +339,12 @@ def _describe(
     parts += ["--seed", str(train.seed), "--stride", str(stride)]
     if train.ood_weight > 0:
         parts += ["--ood-weight", str(train.ood_weight)]
+    if train.balance > 0:
+        parts += ["--balance", str(train.balance)]
+    if train.select != "accuracy":
+        parts += ["--select", train.select]
+    if labels != "auto":
+        parts += ["--labels", labels]
     return shlex.join(parts)
 
 
@@ -311,6 +353,8 @@ def run_train(args: argparse.Namespace) -> int:
         raise ConfigError("audit train: --epochs, --batch, --stride and --threads must be >= 1")
     if args.ood_weight < 0:
         raise ConfigError(f"audit train: --ood-weight must be >= 0, got {args.ood_weight}")
+    if not args.balance >= 0:  # NaN too
+        raise ConfigError(f"audit train: --balance must be >= 0, got {args.balance}")
     train = TrainConfig(
         epochs=args.epochs,
         seed=args.seed,
@@ -319,8 +363,12 @@ def run_train(args: argparse.Namespace) -> int:
         anneal_epochs=args.anneal_epochs,
         threads=args.threads,
         ood_weight=args.ood_weight,
+        balance=args.balance,
+        select=args.select,
     )
-    train_command(args.model, args.bags, args.out, train=train, stride=args.stride)
+    train_command(
+        args.model, args.bags, args.out, train=train, stride=args.stride, labels=args.labels
+    )
     return 0
 
 

@@ -18,7 +18,11 @@ TRAIN_DEFAULTS = {
     "anneal_epochs": 10,
     "ood_weight": 0.0,
     "threads": 2,
+    "balance": 0.0,
+    "select": "accuracy",
 }
+SELECT = ("accuracy", "macro_f1")  # perception.train.SELECT
+BEHAVIOUR_LABELS = ("auto", "truth", "trajectory")  # audit.train.BEHAVIOUR_LABELS
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
@@ -43,6 +47,28 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
         default=d["ood_weight"],
         help="traffic-light models: weight of the zero-evidence loss on corrupted copies of "
         "the training images (outlier exposure; default %(default)s, off)",
+    )
+    p.add_argument(
+        "--balance",
+        type=float,
+        default=d["balance"],
+        help="class-balanced batches: a sample of class c is drawn with weight "
+        "count(c) ** -BALANCE (1: every class equally often; default %(default)s: a shuffle)",
+    )
+    p.add_argument(
+        "--select",
+        choices=SELECT,
+        default=d["select"],
+        help="keep the epoch best on this validation score (default %(default)s; macro_f1 "
+        "when one class dominates, as lane_follow does for behaviour)",
+    )
+    p.add_argument(
+        "--labels",
+        choices=BEHAVIOUR_LABELS,
+        default="auto",
+        help="behaviour models: label rasters with the simulator's answer key "
+        "(<stem>.behaviours.csv, 'truth') or the trajectory events ('trajectory'); "
+        "'auto' (default) takes the answer key where a log has one",
     )
     p.add_argument(
         "--threads", type=int, default=d["threads"], help="torch CPU threads (default 2)"

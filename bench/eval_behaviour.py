@@ -2,6 +2,7 @@
 
     python bench/eval_behaviour.py [--seeds 401 402 403] [--duration 90] [--vehicles 120]
     python bench/eval_behaviour.py --bags a.bag b.bag      # bags with <stem>.behaviours.csv
+    python bench/eval_behaviour.py --cache bench/.cache/behaviour --weights-dir my_weights/
 
 Simulates grid-network intersection bags (the behaviour model was trained on random and
 spider networks, seeds 301-305: perception/weights/README.md), then scores, per bag and
@@ -34,6 +35,10 @@ BAG_STRIDE = 1_000_000  # pooled scoring keeps tracks of different bags apart
 def _simulate(folder: Path, seeds: list[int], duration_s: float, vehicles: int) -> list[Path]:
     bags = []
     for seed in seeds:
+        cached = folder / f"heldout_grid_{seed}.bag"
+        if cached.exists() and behaviours_path(cached).exists():
+            bags.append(cached)
+            continue
         cfg = SimConfig(
             scenario="intersection",
             network="grid",
@@ -71,17 +76,21 @@ def main() -> None:
     ap.add_argument("--vehicles", type=int, default=120)
     ap.add_argument("--every-frames", type=int, default=EVERY_FRAMES)
     ap.add_argument("--model", default="behaviour_resnext")
+    ap.add_argument("--weights-dir", type=Path, help="weights of `audit train --out DIR`")
+    ap.add_argument("--cache", type=Path, help="simulate into (and reuse) this folder")
     args = ap.parse_args()
 
     import perception  # local: the only torch user
 
     perception.set_threads(1)  # faster than 2 on the shared 2-core machine (bench_perception)
-    model = perception.load_behaviour_model(args.model)
+    model = perception.load_behaviour_model(args.model, args.weights_dir)
     cfg = AuditConfig()
     pooled: dict[str, list[pd.DataFrame]] = {"truth": [], "trajectory": [], "model": []}
     with tempfile.TemporaryDirectory(prefix="eval-behaviour-") as tmp:
         t0 = time.perf_counter()
-        bags = args.bags or _simulate(Path(tmp), args.seeds, args.duration, args.vehicles)
+        folder = args.cache or Path(tmp)
+        folder.mkdir(parents=True, exist_ok=True)
+        bags = args.bags or _simulate(folder, args.seeds, args.duration, args.vehicles)
         print(f"bags ready in {time.perf_counter() - t0:.1f} s\n")
         for b, bag in enumerate(bags):
             tables = read_log(bag, cfg.topics)

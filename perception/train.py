@@ -43,6 +43,13 @@ class TrainConfig:
     # of half its images (`corrupt_images`) whose target is zero evidence, weighted by this.
     # 0 trains exactly as before.
     ood_weight: float = 0.0
+    # Class-balanced batches: each epoch draws len(train) samples with replacement, a sample
+    # of class c with weight count(c) ** -balance (1: every class equally often; 0.5: the
+    # square root). 0 is a plain shuffle, as before.
+    balance: float = 0.0
+    # Which epoch's weights are kept: "accuracy" or "macro_f1" on the validation split (the
+    # mean F1 over the classes present there; what matters when one class dominates).
+    select: str = "accuracy"
 
 
 @dataclass(frozen=True)
@@ -209,13 +216,21 @@ def _fit(
         raise ModelError(f"model {model.name}: ood_weight must be >= 0, got {cfg.ood_weight}")
     ood = cfg.ood_weight > 0 and is_light
     ood_rng = np.random.default_rng([cfg.seed, 0x00D])
+    if cfg.balance < 0:
+        raise ModelError(f"model {model.name}: balance must be >= 0, got {cfg.balance}")
+    if cfg.select not in SELECT:
+        raise ModelError(f"model {model.name}: select must be one of {', '.join(SELECT)}")
+    draw = _sample_weights(y[train_idx], cfg.balance) if cfg.balance > 0 else None
     best_acc, best_epoch, best_state = -1.0, 0, copy.deepcopy(model.net.state_dict())
     history: list[EpochStats] = []
     for epoch in range(1, cfg.epochs + 1):
         kl_weight = annealing_coefficient(epoch, cfg.anneal_epochs)
         model.net.train()
         total, seen = 0.0, 0
-        order = torch.randperm(len(train_idx), generator=gen).numpy()
+        if draw is None:
+            order = torch.randperm(len(train_idx), generator=gen).numpy()
+        else:
+            order = torch.multinomial(draw, len(train_idx), True, generator=gen).numpy()
         for start in range(0, len(order), cfg.batch):
             idx = train_idx[order[start : start + cfg.batch]]
             x = model.to_tensor(inputs[idx])
@@ -241,8 +256,9 @@ def _fit(
         history.append(stats)
         if progress is not None:
             progress(stats)
-        if acc > best_acc:
-            best_acc, best_epoch = acc, epoch
+        score = acc if cfg.select == "accuracy" else _macro_f1(model, inputs, y, val_idx, cfg)
+        if score > best_acc:
+            best_acc, best_epoch = score, epoch
             best_state = copy.deepcopy(model.net.state_dict())
     model.net.load_state_dict(best_state)
     model.net.eval()
@@ -314,6 +330,32 @@ def recalibrate_batchnorm(
     for m, momentum in zip(norms, momenta):
         m.momentum = momentum
     model.net.eval()
+
+
+SELECT = ("accuracy", "macro_f1")
+
+
+def _sample_weights(y: np.ndarray, balance: float) -> Tensor:
+    """Per training sample, count(its class) ** -balance (torch.multinomial's weights)."""
+    counts = np.bincount(y)
+    return torch.from_numpy(counts[y].astype(np.float64) ** -balance)
+
+
+def macro_f1(truth: np.ndarray, pred: np.ndarray) -> float:
+    """Mean F1 over the classes present in truth or prediction (NaN when there are none)."""
+    scores = []
+    for c in np.union1d(truth, pred):
+        tp = int(np.sum((pred == c) & (truth == c)))
+        scores.append(2 * tp / (int(np.sum(pred == c)) + int(np.sum(truth == c))))
+    return float(np.mean(scores)) if scores else float("nan")
+
+
+def _macro_f1(
+    model: Model, inputs: np.ndarray, y: np.ndarray, idx: np.ndarray, cfg: TrainConfig
+) -> float:
+    if not len(idx):
+        return float("nan")
+    return macro_f1(y[idx], model.predict(inputs[idx], batch=cfg.batch).label)
 
 
 def _accuracy(

@@ -236,6 +236,11 @@ def test_train_option_defaults_are_the_training_config_defaults() -> None:
 
     for key, value in TRAIN_DEFAULTS.items():
         assert getattr(TrainConfig, key) == value, key
+    from audit import train, train_args
+    from perception import train as ptrain
+
+    assert train_args.SELECT == ptrain.SELECT
+    assert train_args.BEHAVIOUR_LABELS == train.BEHAVIOUR_LABELS
 
 
 def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:

@@ -112,3 +112,26 @@ def test_behaviour_model_learns_synthetic_trails() -> None:
     # straight and lane_follow differ only by the junction under the vehicle
     _, report = train_behaviour_model(rasters, labels, TrainConfig(epochs=5, lr=3e-3))
     assert report.accuracy >= 0.8
+
+
+def test_balanced_draws_and_macro_f1_selection() -> None:
+    from perception.train import _sample_weights, macro_f1
+
+    y = np.array([0, 0, 0, 0, 1])
+    w = _sample_weights(y, 1.0).numpy()
+    assert w[:4].sum() == pytest.approx(w[4])  # each class drawn equally often
+    assert _sample_weights(y, 0.5).numpy().tolist() == [0.5, 0.5, 0.5, 0.5, 1.0]  # 4 ** -0.5
+    assert macro_f1(np.array([0, 0, 1, 1]), np.array([0, 0, 1, 1])) == 1.0
+    assert macro_f1(np.array([0, 0, 0, 1]), np.array([0, 0, 0, 0])) == pytest.approx(
+        (6 / 7 + 0.0) / 2
+    )
+    images, labels = traffic_light_images(48, seed=3)
+    for bad in (TrainConfig(epochs=1, balance=-1.0), TrainConfig(epochs=1, select="loss")):
+        with pytest.raises(ModelError):
+            train_light_model(images, labels, bad)
+    cfg = TrainConfig(epochs=2, batch=16, balance=1.0, select="macro_f1", seed=1, threads=1)
+    a, report = train_light_model(images, labels, cfg)
+    b, _ = train_light_model(images, labels, cfg)
+    for x, z in zip(a.net.state_dict().values(), b.net.state_dict().values(), strict=True):
+        assert torch.equal(x, z)  # balanced draws are seeded too
+    assert 1 <= report.best_epoch <= 2

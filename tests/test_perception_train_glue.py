@@ -188,3 +188,31 @@ def test_behaviour_samples_are_centred_on_the_event_vehicle() -> None:
     assert not rasters[:, RASTER_CHANNELS.index("others")].any()
     assert rasters[:, RASTER_CHANNELS.index("trail")].any()
     assert rasters[:, RASTER_CHANNELS.index("road")].any()
+
+
+def test_behaviour_labels_come_from_the_answer_key_where_a_log_has_one(tmp_path: Path) -> None:
+    import shutil
+
+    from audit.ingest import read_log
+    from audit.sim.truth import TruthEvent, behaviours_path, write_behaviours
+    from audit.train import _behaviour_events
+    from datalog.vocab import Behaviour
+
+    bag = tmp_path / "town.bag"
+    shutil.copy(Path(__file__).parents[1] / "sample_bags" / "town_grid_100.bag", bag)
+    tables = read_log(bag, {})
+    events, origin = _behaviour_events(bag, tables, "auto", None)
+    assert origin == "trajectory events" and len(events) > 0
+    with pytest.raises(ConfigError, match=r"town\.behaviours\.csv beside the log"):
+        _behaviour_events(bag, tables, "truth", None)
+    key = [TruthEvent(-1, Behaviour.TURN_LEFT, 3, 9), TruthEvent(-1, Behaviour.LANE_FOLLOW, 10, 40)]
+    write_behaviours(behaviours_path(bag), key)
+    events, origin = _behaviour_events(bag, tables, "auto", None)
+    assert origin == "town.behaviours.csv"
+    assert events["behaviour"].tolist() == ["turn_left", "lane_follow"]
+    assert events["event_id"].tolist() == [0, 1]
+    assert _behaviour_events(bag, tables, "trajectory", None)[1] == "trajectory events"
+    spec = RasterSpec(64, 0.5)
+    _x, y, groups = behaviour_samples(tables, events, spec)
+    names = default_config("behaviour_resnext").label_names
+    assert {names[i] for i in y} == {"turn_left", "lane_follow"} and set(groups) == {0, 1}
