@@ -23,11 +23,11 @@ for the paper's Tables 1 and 3 (baseline: the claim; hybrid: the corrected value
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import TypeAlias
+from typing import Any, TypeAlias
 
 import numpy as np
 import pandas as pd
@@ -421,11 +421,17 @@ def write_eval(out_dir: str | Path, table: pd.DataFrame) -> list[Path]:
 
 # --- frame level: the paper's Tables 1 and 3 ----------------------------------------------
 
+POOLED = "(all)"  # the bag name of the rows pooled over every log of an evaluation
+
 LIGHT_FRAME_COLUMNS = (
     "bag",
     "invoke",
     "system",
     "frames",
+    "tp",
+    "fp",
+    "tn",
+    "fn",
     "accuracy",
     "precision",
     "recall",
@@ -470,6 +476,10 @@ def light_frame_rows(
                 "invoke": invoke,
                 "system": system,
                 "frames": s.frames,
+                "tp": s.tp,
+                "fp": s.fp,
+                "tn": s.tn,
+                "fn": s.fn,
                 "accuracy": s.accuracy,
                 "precision": s.precision,
                 "recall": s.recall,
@@ -479,6 +489,54 @@ def light_frame_rows(
             }
         )
     return rows
+
+
+def pooled_frame_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Rows named POOLED: per (invoke, system), the frames of every log scored as one set
+    (counts summed, then the measures), and the share of all their frames reasoned on."""
+    table = pd.DataFrame(list(rows))
+    out: list[dict[str, Any]] = []
+    if table.empty:
+        return out
+    totals = table[table["system"] == "baseline"].groupby("invoke", sort=False)["frames"].sum()
+    for (invoke, system), g in table.groupby(["invoke", "system"], sort=False):
+        s = FrameScores(*(int(g[k].sum()) for k in ("frames", "tp", "fp", "tn", "fn")))
+        reasoned = int(g["frames_reasoned"].sum())
+        n = int(totals.get(invoke, 0))
+        out.append(
+            {
+                "bag": POOLED,
+                "invoke": invoke,
+                "system": system,
+                **s.as_dict(),
+                "frames_reasoned": reasoned,
+                "share_reasoned": reasoned / n if n else math.nan,
+            }
+        )
+    return out
+
+
+def pooled_uncertainty_row(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """The POOLED row of the uncertainty table: means weighted by each log's frame counts;
+    the threshold only where every log had the same one."""
+    table = pd.DataFrame(list(rows))
+
+    def weighted(mean: str, count: str) -> float:
+        w = table[count].to_numpy(dtype=np.float64)
+        m = table[mean].to_numpy(dtype=np.float64)
+        keep = w > 0
+        return float(np.sum(m[keep] * w[keep]) / np.sum(w[keep])) if keep.any() else math.nan
+
+    thresholds = set(table["threshold"].round(12))
+    return {
+        "bag": POOLED,
+        "uncertainty": "/".join(dict.fromkeys(table["uncertainty"].astype(str))),
+        "threshold": thresholds.pop() if len(thresholds) == 1 else math.nan,
+        "mean_when_wrong": weighted("mean_when_wrong", "frames_wrong"),
+        "mean_when_right": weighted("mean_when_right", "frames_right"),
+        "frames_wrong": int(table["frames_wrong"].sum()),
+        "frames_right": int(table["frames_right"].sum()),
+    }
 
 
 def uncertainty_split(

@@ -416,8 +416,16 @@ def eval_cmd(args: argparse.Namespace) -> int:
     write_eval(args.out, full)
     print(full.to_string(index=False))
     if cfg.perception.enabled:
-        from audit.evaluate import f1_gain_retention, write_frame_eval
+        from audit.evaluate import (
+            f1_gain_retention,
+            pooled_frame_rows,
+            pooled_uncertainty_row,
+            write_frame_eval,
+        )
 
+        if len(args.logs) > 1:  # and every log's frames scored as one set
+            frame_rows += pooled_frame_rows(frame_rows)
+            unc_rows.append(pooled_uncertainty_row(unc_rows))
         frames = pd.DataFrame(frame_rows)
         unc_table = pd.DataFrame(unc_rows)
         write_frame_eval(args.out, frames, unc_table)

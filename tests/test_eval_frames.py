@@ -55,3 +55,50 @@ def test_verdicts_give_baseline_and_hybrid_series() -> None:
     assert list(base) == ["green", "green"] and list(hybrid) == ["red", "green"]
     assert score_frames(truth, base).recall == 0.0
     assert score_frames(truth, hybrid).recall == 1.0
+
+
+def test_pooled_rows_score_every_log_as_one_set() -> None:
+    from audit.evaluate import (
+        POOLED,
+        f1_gain_retention,
+        light_frame_rows,
+        pooled_frame_rows,
+        pooled_uncertainty_row,
+    )
+
+    def rows(bag: str, truth: list[str], offline: list[str], fixed: dict[int, str], n_hot: int):
+        t, o = pd.Series(truth), pd.Series(offline)
+        verdicts = [
+            FrameVerdict(i, i, "offline/x", o[i], fixed.get(i, ""), fixed.get(i, o[i]))
+            for i in range(len(t))
+        ]
+        out = []
+        for mode, reasoned in (("always", len(t)), ("uncertainty", n_hot)):
+            v = verdicts if mode == "always" else [x for x in verdicts if x.frame < n_hot]
+            out += light_frame_rows(bag, mode, t, o, v, "offline/x", reasoned)
+        return out
+
+    a = rows("a", ["red", "red", "green", "none"], ["green", "red", "green", "none"], {0: "red"}, 1)
+    b = rows("b", ["red"] * 3 + ["green"] * 3, ["green"] * 6, {0: "red", 2: "red"}, 2)
+    pooled = {(r["invoke"], r["system"]): r for r in pooled_frame_rows(a + b)}
+    base = pooled[("always", "baseline")]
+    assert base["bag"] == POOLED and base["frames"] == 10
+    assert (base["tp"], base["fp"], base["tn"], base["fn"]) == (1, 0, 5, 4)
+    assert base["f1"] == pytest.approx(2 / 6)
+    hyb = pooled[("uncertainty", "hybrid")]
+    assert (hyb["tp"], hyb["fn"]) == (3, 2)  # a: frame 0; b: frame 0 (frame 2 not reasoned)
+    assert hyb["share_reasoned"] == pytest.approx(3 / 10)
+    assert pooled[("always", "hybrid")]["tp"] == 4
+    gains = f1_gain_retention(pd.DataFrame(a + b + list(pooled.values()))).set_index("bag")
+    assert gains.loc[POOLED, "gain_kept"] == pytest.approx((6 / 8 - 2 / 6) / (8 / 9 - 2 / 6))
+    unc = pooled_uncertainty_row(
+        [
+            {"bag": "a", "uncertainty": "aleatoric", "threshold": -0.9, "mean_when_wrong": -0.5,
+             "mean_when_right": -0.9, "frames_wrong": 1, "frames_right": 3},
+            {"bag": "b", "uncertainty": "aleatoric", "threshold": -0.8, "mean_when_wrong": -0.7,
+             "mean_when_right": math.nan, "frames_wrong": 3, "frames_right": 0},
+        ]
+    )  # fmt: skip
+    assert unc["mean_when_wrong"] == pytest.approx((-0.5 - 2.1) / 4)
+    assert unc["mean_when_right"] == pytest.approx(-0.9)
+    assert math.isnan(unc["threshold"]) and unc["frames_wrong"] == 4
