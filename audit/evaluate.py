@@ -225,12 +225,18 @@ def score_findings(
     *,
     tolerance_frames: int = 0,
     packs: Sequence[str] = (),
+    skip_sources: Sequence[str] = (),
 ) -> pd.DataFrame:
     """Incident-level scores per rule pack and source (EVAL_COLUMNS), "(all)" rows per pack.
 
     `packs` always get their "(all)" row, zeros included (a clean log shows up as such).
+    Findings on `skip_sources` are left out: streams the manifest says nothing about (an
+    offline model's claims, scored per frame against ground truth instead), whose findings
+    would otherwise all count as false alarms.
     """
     ft = findings_table(findings)
+    if skip_sources:
+        ft = ft[~ft["source"].astype(str).isin(list(skip_sources))].reset_index(drop=True)
     man = check_manifest(manifest)
     pairs = match_findings(ft, man, tolerance_frames=tolerance_frames)
     man_pack = [KIND_PACK[ErrorKind(str(k))] for k in man["kind"]]
@@ -400,7 +406,9 @@ def eval_markdown(table: pd.DataFrame) -> str:
         "",
         "tp/fn count errors marked evidence=true; fp counts findings matching no error; "
         "excused findings match only evidence=false errors. recall is over evidence=true "
-        "errors, recall_all over all errors; precision is over findings.",
+        "errors, recall_all over all errors; precision is over findings. Findings on "
+        "offline/traffic_light (the offline model's claims, which carry no injected errors) "
+        "are scored per frame in eval_frames.md, not here.",
         "",
     ]
     return "\n".join(lines)

@@ -376,7 +376,13 @@ def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
-    from audit.pipeline import audit_bag, audit_bag_modes, output_names, write_options
+    from audit.pipeline import (
+        OFFLINE_LIGHT_SOURCE,
+        audit_bag,
+        audit_bag_modes,
+        output_names,
+        write_options,
+    )
     from reports import write_reports
 
     cfg = build_config(args)
@@ -402,7 +408,11 @@ def eval_cmd(args: argparse.Namespace) -> int:
             result = audit_bag(log, cfg, progress, bag_name=name)
         write_reports(args.out, result.report, options=write_options(cfg))
         table = score_incidents(
-            result.findings, manifest, tolerance_frames=args.tolerance_frames, packs=cfg.rules
+            result.findings,
+            manifest,
+            tolerance_frames=args.tolerance_frames,
+            packs=cfg.rules,
+            skip_sources=(OFFLINE_LIGHT_SOURCE,),
         )
         table.insert(0, "bag", result.report.bag)
         tables.append(table)

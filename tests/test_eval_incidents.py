@@ -107,6 +107,17 @@ def test_findings_on_a_clean_source_are_all_fp_and_recall_is_nan() -> None:
     assert math.isnan(float(str(row["recall"])))
 
 
+def test_skipped_sources_are_neither_scored_nor_counted_as_false_alarms() -> None:
+    manifest = _manifest([("traffic_light_flip", TL, 100, 120, True)])
+    findings = [_f("traffic_light.r", TL, 100, 110), _f("traffic_light.r", "offline/x", 5, 9)]
+    kept = score_findings(findings, manifest, skip_sources=("offline/x",))
+    assert set(kept["source"]) == {TL, "(all)"}
+    total = _row(kept, "traffic_light", "(all)")
+    assert (total["tp"], total["fp"], total["findings"], total["precision"]) == (1, 0, 1, 1.0)
+    unskipped = _row(score_findings(findings, manifest), "traffic_light", "(all)")
+    assert (unskipped["fp"], unskipped["findings"]) == (1, 2)
+
+
 def test_manifest_bag_column_restricts_matches() -> None:
     manifest = _manifest([("traffic_light_flip", TL, 0, 10, True)]).assign(bag="b2")
     findings = [_f("traffic_light.r", TL, 0, 10, bag="b1"), _f("traffic_light.r", TL, 0, 10, "b2")]
