@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 import uuid
 from collections.abc import Sequence
 from pathlib import Path
@@ -12,7 +11,8 @@ from pathlib import Path
 # imported for their @register_writer side effect
 import reports.markdown
 import reports.summary
-import reports.tables  # noqa: F401
+import reports.tables
+import reports.timeline  # noqa: F401
 from reports.errors import ReportError
 from reports.model import BagReport
 from reports.registry import WriteOptions, get_writer, list_writers
@@ -60,7 +60,10 @@ def write_reports(
     final = out / report.bag
     try:
         out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{report.bag}.tmp-", dir=out))
+        # not tempfile.mkdtemp: its 0700 would survive the rename, and a nightly report folder
+        # must be as readable as any folder the user makes (mkdir honours the umask)
+        tmp = out / f".{report.bag}.tmp-{uuid.uuid4().hex}"
+        tmp.mkdir()
     except OSError as err:
         raise ReportError(f"{out}: cannot create the report folder ({err})") from err
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 
@@ -90,7 +91,7 @@ def _csv_rows(path: Path) -> list[list[str]]:
 
 
 def test_registry_lists_the_writers_and_rejects_duplicates() -> None:
-    assert {"csv", "frames", "markdown", "json"} <= set(list_writers())
+    assert {"csv", "frames", "markdown", "json", "timeline"} <= set(list_writers())
     with pytest.raises(ValueError, match="duplicate"):
         register_writer("csv")(lambda folder, report, options: [])
 
@@ -105,7 +106,7 @@ def test_every_writer_produces_its_file(tmp_path: Path) -> None:
     paths = write_reports(tmp_path, _report())
     folder = tmp_path / "town01"
     names = {p.relative_to(folder).as_posix() for p in paths}
-    expected = {"findings.csv", "frames.csv", "report.md", "summary.json"}
+    expected = {"findings.csv", "frames.csv", "report.md", "summary.json", "timeline.mcap"}
     assert expected | {f"img/finding_{i}.png" for i in range(3)} == names
     assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["town01"]  # no temporaries left
@@ -260,3 +261,41 @@ def test_evidence_numpy_values_and_nan_become_plain_json(tmp_path: Path) -> None
     ev = {"n": np.int64(3), "d": np.float32(1.5), "arr": np.array([1, 2]), "gone": float("nan")}
     write_reports(tmp_path, BagReport("b", "b.bag", [_finding(0, bag="b", evidence=ev)]), ["csv"])
     assert load(tmp_path / "b")["evidence"][0] == {"n": 3, "d": 1.5, "arr": [1, 2], "gone": None}
+
+
+def test_report_folder_is_as_readable_as_a_folder_the_user_makes(tmp_path: Path) -> None:
+    write_reports(tmp_path, _report(with_scenes=False))
+    plain = tmp_path / "plain"
+    plain.mkdir()
+    assert (tmp_path / "town01").stat().st_mode == plain.stat().st_mode  # not mkdtemp's 0700
+
+
+def test_timeline_mcap_holds_findings_as_foxglove_logs_and_every_verdict(tmp_path: Path) -> None:
+    from mcap.reader import make_reader
+
+    from reports.timeline import timeline_bytes
+
+    report = _report(with_scenes=False)
+    write_reports(tmp_path, report, ["timeline"])
+    data = (tmp_path / "town01" / "timeline.mcap").read_bytes()
+    assert data == timeline_bytes(report)  # deterministic
+    reader = make_reader(io.BytesIO(data))
+    summary = reader.get_summary()
+    assert summary is not None
+    by_topic = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+    assert by_topic == {
+        "/audit/findings": "foxglove.Log",
+        "/audit/verdicts": "commonsense_audit.FrameVerdict",
+    }
+    logs, verdicts = [], []
+    for _schema, channel, message in reader.iter_messages(log_time_order=True):
+        body = json.loads(message.data)
+        stamp = body["timestamp"]["sec"] * 10**9 + body["timestamp"]["nsec"]
+        assert message.log_time == message.publish_time == stamp
+        (logs if channel.topic == "/audit/findings" else verdicts).append(body)
+    assert [m["level"] for m in logs] == [3, 3, 3]  # warning
+    assert logs[1]["name"] == "traffic_light.red_by_stopped_lead on /labels/traffic_light"
+    assert logs[1]["message"].startswith(report.findings[1].explanation)
+    assert "frames 10-14" in logs[1]["message"] and logs[1]["file"] == "town01"
+    assert [v["frame"] for v in verdicts] == [0, 1, 2, 3, 4]
+    assert all(v["corrected_differs"] for v in verdicts)  # green claimed, red corrected
