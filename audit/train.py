@@ -23,6 +23,7 @@ from audit.errors import ConfigError, IngestError
 from audit.ingest import read_log
 from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
 from audit.signals.tracks import frame_period_s
+from audit.train_args import BEHAVIOUR_LABELS
 from datalog.vocab import PAPER_BEHAVIOURS, LightState
 from perception import (
     FeatureDensity,
@@ -178,9 +179,6 @@ def behaviour_samples(
         np.asarray(labels, dtype=np.int64),
         np.asarray(groups, dtype=np.int64),
     )
-
-
-BEHAVIOUR_LABELS = ("auto", "truth", "trajectory")
 
 
 def _behaviour_events(

@@ -44,11 +44,19 @@ def register_model(default: ModelConfig) -> Callable[[NetBuilder], NetBuilder]:
     return deco
 
 
+def _shipped() -> None:
+    """Register the shipped models (perception.zoo) before the first lookup: the package
+    imports its modules lazily, so importing this one alone does not register them."""
+    import perception.zoo  # noqa: F401
+
+
 def list_models() -> list[str]:
+    _shipped()
     return sorted(_REGISTRY)
 
 
 def _entry(name: str) -> tuple[ModelConfig, NetBuilder]:
+    _shipped()
     try:
         return _REGISTRY[name]
     except KeyError:

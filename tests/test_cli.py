@@ -230,17 +230,29 @@ def test_a_run_stopped_midway_still_lists_what_was_done(
     assert run["failed"] == 2 and run["bags"][0]["findings"] == 0
 
 
-def test_train_option_defaults_are_the_training_config_defaults() -> None:
-    from audit.train_args import TRAIN_DEFAULTS
-    from perception.train import TrainConfig
+def test_train_options_come_from_the_training_config_without_torch() -> None:
+    import subprocess
+    import sys
 
-    for key, value in TRAIN_DEFAULTS.items():
-        assert getattr(TrainConfig, key) == value, key
-    from audit import train, train_args
+    code = (
+        "import sys, argparse\n"
+        "from audit.train_args import add_train_arguments\n"
+        "from perception.train_config import TrainConfig\n"
+        "p = argparse.ArgumentParser(); add_train_arguments(p)\n"
+        "a = p.parse_args(['tl_evidential', '--bags', 'x.bag'])\n"
+        "d = TrainConfig()\n"
+        "keys = ('epochs', 'seed', 'batch', 'lr', 'anneal_epochs', 'ood_weight', 'threads',\n"
+        "        'balance', 'select')\n"
+        "assert all(getattr(a, k) == getattr(d, k) for k in keys)\n"
+        "assert 'torch' not in sys.modules, 'building the train options imported torch'\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
     from perception import train as ptrain
 
-    assert train_args.SELECT == ptrain.SELECT
-    assert train_args.BEHAVIOUR_LABELS == train.BEHAVIOUR_LABELS
+    assert (
+        ptrain.SELECT == ("accuracy", "macro_f1") and ptrain.TrainConfig().select in ptrain.SELECT
+    )
 
 
 def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:

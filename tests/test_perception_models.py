@@ -178,3 +178,25 @@ def test_shipped_weights_load_and_are_small(name: str) -> None:
     assert model.config.weights_sha256 and model.config.training_command
     pred = model.predict(_inputs(model.config, 2))
     assert (pred.alpha >= 1.0).all()
+
+
+def test_the_package_imports_lazily_and_exports_what_it_lists() -> None:
+    import subprocess
+    import sys
+
+    import perception
+
+    assert sorted(perception.__all__) == sorted(perception._WHERE)
+    for name in perception.__all__:
+        assert getattr(perception, name) is not None
+    with pytest.raises(AttributeError, match="no_such_name"):
+        _ = perception.no_such_name  # type: ignore[attr-defined]
+    code = (
+        "import sys\n"
+        "import perception, perception.errors, perception.train_config\n"
+        "assert 'torch' not in sys.modules\n"
+        "from perception.registry import list_models\n"  # registers the zoo on first use
+        "assert list_models() == ['behaviour_resnext', 'tl_evidential'], list_models()\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
