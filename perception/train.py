@@ -196,12 +196,12 @@ def _fit(
         raise ModelError(f"model {model.name}: ood_weight must be >= 0, got {cfg.ood_weight}")
     ood = cfg.ood_weight > 0 and is_light
     ood_rng = np.random.default_rng([cfg.seed, 0x00D])
-    if cfg.balance < 0:
+    if not cfg.balance >= 0:  # NaN too
         raise ModelError(f"model {model.name}: balance must be >= 0, got {cfg.balance}")
     if cfg.select not in SELECT:
         raise ModelError(f"model {model.name}: select must be one of {', '.join(SELECT)}")
     draw = _sample_weights(y[train_idx], cfg.balance) if cfg.balance > 0 else None
-    best_acc, best_epoch, best_state = -1.0, 0, copy.deepcopy(model.net.state_dict())
+    best_score, best_epoch, best_state = -1.0, 0, copy.deepcopy(model.net.state_dict())
     history: list[EpochStats] = []
     for epoch in range(1, cfg.epochs + 1):
         kl_weight = annealing_coefficient(epoch, cfg.anneal_epochs)
@@ -237,8 +237,8 @@ def _fit(
         if progress is not None:
             progress(stats)
         score = acc if cfg.select == "accuracy" else _macro_f1(model, inputs, y, val_idx, cfg)
-        if score > best_acc:
-            best_acc, best_epoch = score, epoch
+        if score > best_score:
+            best_score, best_epoch = score, epoch
             best_state = copy.deepcopy(model.net.state_dict())
     model.net.load_state_dict(best_state)
     model.net.eval()
