@@ -282,6 +282,9 @@ def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
         "frames": result.n_frames,
         "frames_reasoned": result.frames_reasoned,
         "seconds": round(sum(result.timings_s.values()), 3),
+        # what the log's summary.json warns about (a missing topic, a model out of its
+        # training data): a nightly job can flag the log without opening its folder
+        "warnings": list(result.report.summary.get("warnings", [])),
     }
 
 

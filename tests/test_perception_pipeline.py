@@ -168,6 +168,8 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     summary = json.loads((tmp_path / "town_spider_200_rain" / "summary.json").read_text())
     flagged = [w for w in summary["warnings"] if "outside its training data" in w]
     assert len(flagged) == 1 and "offline/traffic_light" in flagged[0]
+    run = json.loads((tmp_path / "run-summary.json").read_text())
+    assert run["bags"][0]["warnings"] == summary["warnings"]  # a nightly job sees it there too
     assert (
         "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
     )
