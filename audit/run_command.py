@@ -381,6 +381,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
     from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
     from audit.pipeline import (
         OFFLINE_LIGHT_SOURCE,
+        BagOutcome,
         audit_bag,
         audit_bag_modes,
         output_names,
@@ -394,7 +395,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
             f"give one --manifest per LOG ({len(args.logs)}), or one for all, or none"
         )
     _ensure_out(args.out)
-    progress = _Progress(len(args.logs), args.quiet)
+    progress = _Progress(len(args.logs), args.quiet, args.out)
     tables = []
     frame_rows: list[dict[str, Any]] = []
     unc_rows: list[dict[str, Any]] = []
@@ -410,6 +411,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
         else:
             result = audit_bag(log, cfg, progress, bag_name=name)
         write_reports(args.out, result.report, options=write_options(cfg))
+        progress.finish(BagOutcome(log, result))
         table = score_incidents(
             result.findings,
             manifest,
