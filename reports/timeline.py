@@ -11,8 +11,9 @@ stamped with the log's time (`log_time` = `publish_time` = the ego odometry stam
   stream, as frames.csv (claimed, inferred, corrected, and `corrected_differs`), for a State
   Transitions or Plot panel.
 
-Open it on its own in Foxglove, or together with an MCAP log (stamps are the log's). The file
-is deterministic: the same report gives the same bytes.
+The stamps are the log's own, so the timeline lines up with the log's topics. The file is
+deterministic: the same report gives the same bytes. Tested by reading it back with the mcap
+reader; not yet opened in Foxglove itself (none on the development machine).
 """
 
 from __future__ import annotations
