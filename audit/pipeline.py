@@ -555,29 +555,91 @@ def run_audit(
     cfg: AuditConfig,
     out: Path,
     progress: ProgressSink | None = None,
+    *,
+    jobs: int = 1,
 ) -> list[BagOutcome]:
-    """Audit every log and write its reports.
+    """Audit every log and write its reports; the outcomes come back in the order of `paths`.
 
     A log that cannot be read or reported costs that log (its outcome carries the one-line
     error). A config, rule-pack or model error is the same for every log: it stops the run as
     `RunStopped`, which carries the outcomes of the logs finished before it.
+
+    `jobs` > 1 audits that many logs at once, each in its own process (`audit_and_write`, the
+    unit a distributed runner would map over the logs); stages are not reported then, only
+    each log's `start` and `finish` as it ends, and each log's reasoning runs in its own
+    process (`workers` = 1).
     """
+    names = output_names(paths)
+    if jobs > 1 and len(paths) > 1:
+        return _run_parallel(paths, names, cfg, out, progress, jobs)
     outcomes: list[BagOutcome] = []
-    for path, name in zip(paths, output_names(paths)):
+    for path, name in zip(paths, names):
         if progress is not None:
             progress.start(path)
         try:
-            result = audit_bag(path, cfg, progress, bag_name=name)
-            written = write_reports(out, result.report, options=write_options(cfg))
-        except (IngestError, ReportError) as err:
-            outcome = BagOutcome(path, None, error=str(err))
+            outcome = audit_and_write(path, cfg, out, name, progress)
         except Exception as err:
             if not isinstance(err, one_line_errors()):
                 raise
             raise RunStopped(str(err), list(outcomes)) from err
-        else:
-            outcome = BagOutcome(path, result, written=tuple(written))
         outcomes.append(outcome)
         if progress is not None:
             progress.finish(outcome)
     return outcomes
+
+
+def audit_and_write(
+    path: Path, cfg: AuditConfig, out: Path, name: str, progress: Progress | None = None
+) -> BagOutcome:
+    """One log: audit it and write its report folder. An unreadable log or an unwritable
+    report is its outcome's error; a config, rule-pack or model error is raised."""
+    try:
+        result = audit_bag(path, cfg, progress, bag_name=name)
+        written = write_reports(out, result.report, options=write_options(cfg))
+    except (IngestError, ReportError) as err:
+        return BagOutcome(path, None, error=str(err))
+    return BagOutcome(path, result, written=tuple(written))
+
+
+def _run_parallel(
+    paths: Sequence[Path],
+    names: Sequence[str],
+    cfg: AuditConfig,
+    out: Path,
+    progress: ProgressSink | None,
+    jobs: int,
+) -> list[BagOutcome]:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit now
+    done: dict[int, BagOutcome] = {}
+    stop: BaseException | None = None
+    # spawn, not fork: a fresh interpreter per worker shares no torch or pyDatalog state
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        pending = {
+            pool.submit(audit_and_write, path, one, out, name): i
+            for i, (path, name) in enumerate(zip(paths, names))
+        }
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in sorted(finished, key=lambda f: pending[f]):
+                i = pending.pop(future)
+                if future.cancelled():
+                    continue
+                err = future.exception()
+                if err is not None:
+                    if stop is None:  # the first stops the run: start no other log
+                        stop = err
+                        for rest in pending:
+                            rest.cancel()
+                    continue
+                done[i] = future.result()  # a log already running when the run stopped
+                if progress is not None:  # still finishes, and is listed as done
+                    progress.start(paths[i])
+                    progress.finish(done[i])
+    if stop is not None:
+        if not isinstance(stop, one_line_errors()):
+            raise stop
+        raise RunStopped(str(stop), [done[k] for k in sorted(done)]) from stop
+    return [done[i] for i in range(len(paths))]

@@ -103,6 +103,15 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         "finding ([report] merge_gap_s, default 1.0; 0: every silent frame splits)",
     )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
+    if p.prog == "audit run":  # `audit eval` audits its logs one by one
+        p.add_argument(
+            "--jobs",
+            type=int,
+            default=1,
+            metavar="N",
+            help="audit N logs at once, each in its own process (default 1; each log's "
+            "reasoning then runs in one process)",
+        )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -235,10 +244,12 @@ def run(args: argparse.Namespace) -> int:
 
     cfg = build_config(args)
     logs: Sequence[Path] = args.logs
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
     _ensure_out(args.out)
     progress = _Progress(len(logs), args.quiet, args.out)
     try:
-        outcomes = run_audit(logs, cfg, args.out, progress)
+        outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
     except RunStopped as stop:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
         # nightly job still finds its summary: the logs done before it, and the line why

@@ -230,6 +230,38 @@ def test_a_run_stopped_midway_still_lists_what_was_done(
     assert run["failed"] == 2 and run["bags"][0]["findings"] == 0
 
 
+def test_jobs_audit_logs_in_parallel_with_the_same_results(tmp_path: Path) -> None:
+    broken = tmp_path / "broken.bag"
+    broken.write_bytes(b"#ROSBAG V2.0\nnot really")
+    logs = [str(SAMPLES / "town_grid_100.bag"), str(broken), str(SAMPLES / "mixed_town.bag")]
+    assert main([*logs, "--out", str(tmp_path / "one"), "--quiet"]) == 2
+    assert main([*logs, "--out", str(tmp_path / "two"), "--quiet", "--jobs", "2"]) == 2
+
+    def summary(name: str) -> list[dict[str, object]]:
+        run = json.loads((tmp_path / name / "run-summary.json").read_text())
+        return [{k: v for k, v in b.items() if k not in ("seconds", "output")} for b in run["bags"]]
+
+    assert summary("one") == summary("two")  # in the order given, broken log included
+    assert [b["status"] for b in summary("two")] == ["ok", "failed", "ok"]
+    for bag in ("town_grid_100", "mixed_town"):
+        for name in ("findings.csv", "frames.csv"):
+            one = (tmp_path / "one" / bag / name).read_bytes()
+            assert one == (tmp_path / "two" / bag / name).read_bytes(), (bag, name)
+
+
+def test_jobs_stop_the_whole_run_on_a_config_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    logs = [str(SAMPLES / "clean_grid.bag"), str(SAMPLES / "town_grid_100.bag")]
+    assert main([*logs, "--rules", "nope", "--jobs", "2", "--out", str(tmp_path)]) == 2
+    _one_error_line(capsys.readouterr().err)
+    run = json.loads((tmp_path / "run-summary.json").read_text())
+    assert run["exit_code"] == 2 and "unknown rule pack 'nope'" in run["error"]
+    assert [b["status"] for b in run["bags"]] == ["not audited", "not audited"]
+    assert main([*logs, "--jobs", "0", "--out", str(tmp_path)]) == 2
+    assert "--jobs 0" in capsys.readouterr().err
+
+
 def test_train_options_come_from_the_training_config_without_torch() -> None:
     import subprocess
     import sys
