@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import platform
 import time
 from collections import Counter
@@ -589,10 +590,21 @@ def run_audit(
 
 
 def audit_and_write(
-    path: Path, cfg: AuditConfig, out: Path, name: str, progress: Progress | None = None
+    path: Path,
+    cfg: AuditConfig,
+    out: Path,
+    name: str,
+    progress: Progress | None = None,
+    *,
+    torch_threads: int | None = None,
 ) -> BagOutcome:
     """One log: audit it and write its report folder. An unreadable log or an unwritable
-    report is its outcome's error; a config, rule-pack or model error is raised."""
+    report is its outcome's error; a config, rule-pack or model error is raised.
+    `torch_threads` caps the model's CPU threads (a worker among several on one machine)."""
+    if torch_threads is not None and cfg.perception.enabled:
+        from perception import set_threads
+
+        set_threads(torch_threads)
     try:
         result = audit_bag(path, cfg, progress, bag_name=name)
         written = write_reports(out, result.report, options=write_options(cfg))
@@ -613,12 +625,13 @@ def _run_parallel(
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit now
+    threads = max(1, (os.cpu_count() or 1) // jobs)  # the cores shared out, not oversubscribed
     done: dict[int, BagOutcome] = {}
     stop: BaseException | None = None
     # spawn, not fork: a fresh interpreter per worker shares no torch or pyDatalog state
     with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
         pending = {
-            pool.submit(audit_and_write, path, one, out, name): i
+            pool.submit(audit_and_write, path, one, out, name, torch_threads=threads): i
             for i, (path, name) in enumerate(zip(paths, names))
         }
         while pending:
