@@ -231,12 +231,12 @@ def _fit(
         recalibrate_batchnorm(
             model, inputs, train_idx, cfg.batch, corrupt=_seeded_corruption(cfg) if ood else None
         )
-        acc = _accuracy(model, inputs, y, val_idx, cfg.batch)
+        acc, macro = _validation_scores(model, inputs, y, val_idx, cfg.batch)
         stats = EpochStats(epoch, cfg.epochs, total / max(seen, 1), acc, kl_weight)
         history.append(stats)
         if progress is not None:
             progress(stats)
-        score = acc if cfg.select == "accuracy" else _macro_f1(model, inputs, y, val_idx, cfg)
+        score = acc if cfg.select == "accuracy" else macro
         if score > best_score:
             best_score, best_epoch = score, epoch
             best_state = copy.deepcopy(model.net.state_dict())
@@ -327,20 +327,14 @@ def macro_f1(truth: np.ndarray, pred: np.ndarray) -> float:
     return float(np.mean(scores)) if scores else float("nan")
 
 
-def _macro_f1(
-    model: Model, inputs: np.ndarray, y: np.ndarray, idx: np.ndarray, cfg: TrainConfig
-) -> float:
-    if not len(idx):
-        return float("nan")
-    return macro_f1(y[idx], model.predict(inputs[idx], batch=cfg.batch).label)
-
-
-def _accuracy(
+def _validation_scores(
     model: Model, inputs: np.ndarray, y: np.ndarray, idx: np.ndarray, batch: int
-) -> float:
+) -> tuple[float, float]:
+    """(accuracy, macro-F1) on the validation rows, from one pass of the model."""
     if not len(idx):
-        return float("nan")
-    return float(np.mean(model.predict(inputs[idx], batch=batch).label == y[idx]))
+        return float("nan"), float("nan")
+    pred = model.predict(inputs[idx], batch=batch).label
+    return float(np.mean(pred == y[idx])), macro_f1(y[idx], pred)
 
 
 def _seeded_model(name: str, config: ModelConfig | None, cfg: TrainConfig) -> Model:
