@@ -93,3 +93,14 @@ def test_a_wide_merge_gap_leaves_one_finding_per_rule_and_source(tmp_path: Path)
             min(g.first_frame for g in parts),
             max(g.last_frame for g in parts),
         )
+
+
+def test_atomic_writes_get_the_mode_a_plain_write_gets(tmp_path: Path) -> None:
+    from audit.atomic import write_text_atomic
+
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x", encoding="utf-8")
+    atomic = tmp_path / "run-summary.json"
+    write_text_atomic(atomic, "{}\n")
+    assert atomic.stat().st_mode == plain.stat().st_mode  # not mkstemp's 0600
+    assert atomic.read_text(encoding="utf-8") == "{}\n"
