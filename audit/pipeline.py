@@ -477,6 +477,10 @@ def _summary(
     derivations: Any,
 ) -> dict[str, Any]:
     stats = derivations.stats
+    sources = sorted([*tables.light_claims, *tables.object_claims])
+    warnings = list(tables.warnings)
+    if not sources:
+        warnings.append(_nothing_to_audit(tables))
     summary: dict[str, Any] = dict(summary_counts(findings))
     summary.update(
         {
@@ -487,7 +491,7 @@ def _summary(
             "inputs": {
                 "path": str(path),
                 "rule_packs": list(cfg.rules),
-                "claim_sources": sorted([*tables.light_claims, *tables.object_claims]),
+                "claim_sources": sources,
                 "invoke": cfg.invoke.mode,
                 "perception": cfg.perception.enabled,
             },
@@ -495,7 +499,7 @@ def _summary(
             "frames_reasoned": n_reasoned,
             "coverage": _coverage(tables),
             "junctions_approximated": tables.junctions_approximated,
-            "warnings": list(tables.warnings),
+            "warnings": warnings,
             "run_time_s": round(sum(laps.values()), 3),
             "timings_s": dict(laps),
             "reasoning_stats": {k: v for k, v in dataclasses.asdict(stats).items() if _jsonable(v)},
@@ -503,6 +507,17 @@ def _summary(
         }
     )
     return summary
+
+
+def _nothing_to_audit(tables: LogTables) -> str:
+    """The warning for a log with no claim stream: its zero findings mean nothing."""
+    roles = (*LIGHT_CLAIM_ROLES, *OBJECT_CLAIM_ROLES)
+    topics = ", ".join(tables.coverage[r].topic for r in roles if r in tables.coverage)
+    return (
+        f"{tables.path}: no claim stream to audit (none of {topics} is usable), so no rule "
+        "could fire: audit the camera with --perception, or remap a claim topic with "
+        "--topic ROLE=NAME"
+    )
 
 
 def _jsonable(v: object) -> bool:

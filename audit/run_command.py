@@ -214,9 +214,12 @@ class _Progress:
         elif self.quiet:
             return
         else:
+            inputs = result.report.summary.get("inputs", {})
+            audited = inputs.get("claim_sources")
+            nothing = "" if audited else " (no claim stream: nothing to audit)"
             line = (
                 f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
-                f"frames -> {self.out / result.report.bag}/report.md"
+                f"frames{nothing} -> {self.out / result.report.bag}/report.md"
             )
         self.bar.write(line, file=sys.stderr)
 
@@ -292,6 +295,8 @@ def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
         "findings_at_or_above_threshold": result.count_at_or_above(cfg.report.min_severity),
         "frames": result.n_frames,
         "frames_reasoned": result.frames_reasoned,
+        # the streams audited; empty: the log had nothing to audit (and a warning says so)
+        "claim_sources": list(result.report.summary.get("inputs", {}).get("claim_sources", [])),
         "seconds": round(sum(result.timings_s.values()), 3),
         # what the log's summary.json warns about (a missing topic, a model out of its
         # training data): a nightly job can flag the log without opening its folder

@@ -59,7 +59,12 @@ def _summary_section(report: BagReport) -> list[str]:
     rows = counts["by_rule_source"]
     assert isinstance(rows, list)
     if not rows:
-        lines += ["No rule fired on any claim stream.", ""]
+        inputs = s.get("inputs")
+        sources = inputs.get("claim_sources") if isinstance(inputs, Mapping) else None
+        if isinstance(sources, Sequence) and not isinstance(sources, str) and not sources:
+            lines += ["This log has no claim stream, so there was nothing to audit.", ""]
+        else:
+            lines += ["No rule fired on any claim stream.", ""]
         return lines
     lines += ["| rule | source | incidents | frames |", "|---|---|---:|---:|"]
     for row in rows:

@@ -54,7 +54,15 @@ def test_every_real_bag_audits_or_fails_with_one_line(
         summary = json.loads((tmp_path / path.stem / "summary.json").read_text())
         missing = [r for r, c in summary["coverage"].items() if not c["usable"]]
         assert "objects" in missing  # and the report says which evidence was missing
-        assert "Missing evidence" in (tmp_path / path.stem / "report.md").read_text()
+        report = (tmp_path / path.stem / "report.md").read_text()
+        assert "Missing evidence" in report
+        # no claim stream: its zero findings are said to mean nothing, once, not per topic
+        assert "nothing to audit" in report and "No rule fired" not in report
+        run = json.loads((tmp_path / "run-summary.json").read_text())
+        entry = run["bags"][0]
+        assert entry["claim_sources"] == []
+        assert [w for w in entry["warnings"] if "no claim stream to audit" in w]
+        assert not [w for w in entry["warnings"] if "perception_traffic_light" in w]
     else:
         assert code == 2
         _one_error_line(captured.err)
@@ -79,6 +87,8 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert main([str(dirty), "--out", str(tmp_path / "b"), "--quiet"]) == 1
     run = json.loads((tmp_path / "b" / "run-summary.json").read_text())
     assert run["exit_code"] == 1 and run["bags"][0]["findings"] >= 1
+    assert "/labels/traffic_light" in run["bags"][0]["claim_sources"]
+    assert not [w for w in run["bags"][0]["warnings"] if "no claim stream" in w]
     for name in ("findings.csv", "frames.csv", "report.md", "summary.json"):
         assert (tmp_path / "b" / "town_grid_100" / name).is_file()
     # one unreadable log among good ones: the good one is still audited, the run exits 2

@@ -285,7 +285,9 @@ def _assemble(path: Path, reads: dict[Role, _Read], notes: list[str], tol_ns: in
                 f"{path}: role {role.value}: topic '{r.topic}': "
                 f"{r.failed} messages failed to decode"
             )
-    for role in (Role.OBJECTS, Role.LIGHT_INFO, *LIGHT_CLAIM_ROLES):
+    # Evidence the rules lean on. A missing claim stream is not warned about one by one (the
+    # coverage lists it); the pipeline warns once when a log has no claim stream at all.
+    for role in (Role.OBJECTS, Role.LIGHT_INFO):
         if not reads[role].present:
             warnings.append(
                 f"{path}: role {role.value}: topic '{reads[role].topic}' not in the log"
