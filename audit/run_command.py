@@ -34,8 +34,9 @@ exit codes:
 RUN_EPILOG = (
     """\
 examples:
-  audit sample_bags/town01_rain.bag
+  audit sample_bags/town_spider_200_rain.mcap
   audit logs/*.mcap --out nightly/2026-12-13 --rules traffic_light
+  audit /data/drives/2026-12-13/ --jobs 2       every log under the folder
   audit robot.bag --topic ego_odometry=/husky_velocity_controller/odom
   audit town.bag --perception --invoke uncertainty
 
@@ -58,7 +59,8 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         nargs="+",
         metavar="LOG",
         type=Path,
-        help="ROS1 .bag, rosbag2 folder, or bare .mcap / .db3 file",
+        help="ROS1 .bag, rosbag2 folder, bare .mcap / .db3 file, or a folder of logs "
+        "(searched recursively, in name order; hidden and audit output folders are skipped)",
     )
     p.add_argument(
         "--out", type=Path, default=Path("audit-out"), help="output folder (default: audit-out)"
@@ -246,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     from audit.pipeline import run_audit
 
     cfg = build_config(args)
-    logs: Sequence[Path] = args.logs
+    logs = _logs(args)
     if args.jobs < 1:
         raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
     _ensure_out(args.out)
@@ -279,6 +281,13 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return int(summary["exit_code"])
+
+
+def _logs(args: argparse.Namespace) -> list[Path]:
+    """The LOG arguments with each folder of logs replaced by the logs under it."""
+    from audit.ingest import find_logs
+
+    return find_logs(args.logs, skip=[args.out])
 
 
 def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
@@ -406,6 +415,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
     from reports import write_reports
 
     cfg = build_config(args)
+    args.logs = _logs(args)
     if len(args.manifest) > 1 and len(args.manifest) != len(args.logs):
         raise ConfigError(
             f"give one --manifest per LOG ({len(args.logs)}), or one for all, or none"

@@ -324,3 +324,38 @@ def test_an_output_folder_that_cannot_be_made_is_one_line(
     err = capsys.readouterr().err
     _one_error_line(err)
     assert "--out" in err
+
+
+def test_a_folder_stands_for_the_logs_under_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from audit.ingest import find_logs
+
+    drives = tmp_path / "drives"
+    (drives / "b_night").mkdir(parents=True)
+    (drives / ".hidden").mkdir()
+    shutil.copy(SAMPLES / "clean_grid.bag", drives / "b_night" / "clean_grid.bag")
+    shutil.copy(SAMPLES / "town_grid_100.bag", drives / "a.bag")
+    shutil.copy(SAMPLES / "clean_grid.bag", drives / ".hidden" / "skipped.bag")
+    (drives / "a.manifest.csv").write_text("not a log\n")
+    rosbag2 = REALBAGS / "ros2+rosbag2/rosbag2_py/test/resources/mcap/talker"
+    shutil.copytree(rosbag2, drives / "c_talker")  # one log: its .mcap is not searched apart
+    out = drives / "out"  # the output folder may sit among the logs
+    found = find_logs([drives], skip=[out])
+    assert found == [drives / "a.bag", drives / "b_night" / "clean_grid.bag", drives / "c_talker"]
+
+    assert main([str(drives), "--out", str(out), "--quiet"]) == 2  # the talker has no ego
+    run = json.loads((out / "run-summary.json").read_text())
+    assert [b["status"] for b in run["bags"]] == ["ok", "ok", "failed"]
+    # a second night into the same folder reads the same logs, not the first night's outputs
+    # (whose timeline.mcap files are reports), wherever the new output goes
+    assert (out / "a" / "timeline.mcap").is_file()
+    assert find_logs([drives], skip=[tmp_path / "elsewhere"]) == found
+    capsys.readouterr()
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main([str(empty), "--out", str(tmp_path / "e"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err)
+    assert "no log in this folder" in err

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from audit.ingest.formats import list_formats, register_format
+from audit.ingest.formats import find_logs, list_formats, register_format
 from audit.ingest.read import read_log
 
-__all__ = ["list_formats", "read_log", "register_format"]
+__all__ = ["find_logs", "list_formats", "read_log", "register_format"]

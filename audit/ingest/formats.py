@@ -14,9 +14,10 @@ only that topic. This module, `read.py` and `fastobjects.py` are the only reader
 from __future__ import annotations
 
 import contextlib
+import os
 import sqlite3
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -314,18 +315,66 @@ def _open_db3(path: Path) -> Container:
     return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
 
 
+def _format_of(path: Path) -> Format | None:
+    for fmt in _FORMATS.values():
+        try:
+            if fmt.probe(path):
+                return fmt
+        except OSError:
+            pass
+    return None
+
+
+def _audit_output(folder: Path) -> bool:
+    """A folder `audit` wrote (its timeline.mcap is a report, not a driving log)."""
+    return (folder / "run-summary.json").is_file() or (
+        (folder / "summary.json").is_file() and (folder / "findings.csv").is_file()
+    )
+
+
+def find_logs(paths: Sequence[Path], skip: Sequence[Path] = ()) -> list[Path]:
+    """The logs the user named: each path a format reads stays as it is; a folder that no
+    format reads stands for the logs under it, searched recursively in name order. A rosbag2
+    folder is one log (its .mcap / .db3 files are not searched), hidden folders, audit output
+    folders and the folders in `skip` (the run's own --out) are passed over. A folder with no
+    log in it stays, so that opening it fails with its own line and costs only itself."""
+    skipped = {os.path.realpath(p) for p in skip}
+    out: list[Path] = []
+    for path in paths:
+        if not path.is_dir() or _format_of(path) is not None:
+            out.append(path)
+            continue
+        found: list[Path] = []
+        for root, dirs, files in os.walk(path):
+            here = Path(root)
+            keep = []
+            for name in sorted(dirs):
+                sub = here / name
+                if name.startswith(".") or os.path.realpath(sub) in skipped or _audit_output(sub):
+                    continue
+                if _format_of(sub) is not None:
+                    found.append(sub)
+                else:
+                    keep.append(name)
+            dirs[:] = keep
+            found += [here / f for f in sorted(files) if _format_of(here / f) is not None]
+        out += sorted(found, key=lambda p: p.parts) or [path]
+    return out
+
+
 def open_container(path: Path) -> Container:
     """Open `path` with the first registered format whose probe accepts it."""
     if not path.exists():
         raise IngestError(f"{path}: no such file or folder")
-    for fmt in _FORMATS.values():
-        try:
-            accepted = fmt.probe(path)
-        except OSError:
-            accepted = False
-        if accepted:
-            return fmt.open(path)
+    fmt = _format_of(path)
+    if fmt is not None:
+        return fmt.open(path)
     names = ", ".join(_FORMATS)
+    if path.is_dir():
+        raise IngestError(
+            f"{path}: no log in this folder or under it (formats: {names}; a ROS1 .bag, a "
+            "rosbag2 folder with metadata.yaml, or a bare .mcap / .db3 file)"
+        )
     raise IngestError(
         f"{path}: not a log this auditor reads (formats: {names}; a ROS1 .bag, a rosbag2 "
         "folder with metadata.yaml, or a bare .mcap / .db3 file)"
