@@ -10,6 +10,7 @@ import argparse
 import sys
 from collections.abc import Callable
 
+from audit import interrupt
 from audit.errors import one_line_errors
 
 Handler = Callable[[argparse.Namespace], int]
@@ -84,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     args = parser.parse_args(args_list)
+    restore = interrupt.install()
     try:
         return int(args.func(args))
     except Exception as err:
@@ -92,5 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"audit: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("audit: interrupted", file=sys.stderr)
-        return 130
+        print(f"audit: {interrupt.describe()}", file=sys.stderr)
+        return interrupt.exit_code()
+    finally:
+        restore()

@@ -35,6 +35,15 @@ class RunStopped(AuditError):
         self.outcomes = outcomes
 
 
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM (a scheduler's time limit) stopped a run; `outcomes` are the logs
+    finished before it, so the run's summary can still list them."""
+
+    def __init__(self, outcomes: list[Any]) -> None:
+        super().__init__()
+        self.outcomes = outcomes
+
+
 def one_line_errors() -> tuple[type[Exception], ...]:
     """The error types any floor raises for bad input, each reported as one line.
 

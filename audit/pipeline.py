@@ -23,7 +23,7 @@ import pandas as pd
 
 from audit import __version__
 from audit.config import AuditConfig
-from audit.errors import ConfigError, IngestError, RunStopped, one_line_errors
+from audit.errors import ConfigError, IngestError, RunInterrupted, RunStopped, one_line_errors
 from audit.ingest import read_log
 from audit.ingest.tables import (
     LIGHT_CLAIM_COLUMNS,
@@ -594,6 +594,8 @@ def run_audit(
             progress.start(path)
         try:
             outcome = audit_and_write(path, cfg, out, name, progress)
+        except KeyboardInterrupt as err:
+            raise RunInterrupted(list(outcomes)) from err
         except Exception as err:
             if not isinstance(err, one_line_errors()):
                 raise
@@ -637,37 +639,96 @@ def _run_parallel(
     jobs: int,
 ) -> list[BagOutcome]:
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+
+    from audit import interrupt
 
     one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit now
     threads = max(1, (os.cpu_count() or 1) // jobs)  # the cores shared out, not oversubscribed
     done: dict[int, BagOutcome] = {}
     stop: BaseException | None = None
     # spawn, not fork: a fresh interpreter per worker shares no torch or pyDatalog state
-    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-        pending = {
-            pool.submit(audit_and_write, path, one, out, name, torch_threads=threads): i
-            for i, (path, name) in enumerate(zip(paths, names))
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in sorted(finished, key=lambda f: pending[f]):
-                i = pending.pop(future)
-                if future.cancelled():
-                    continue
-                err = future.exception()
-                if err is not None:
-                    if stop is None:  # the first stops the run: start no other log
-                        stop = err
-                        for rest in pending:
-                            rest.cancel()
-                    continue
-                done[i] = future.result()  # a log already running when the run stopped
-                if progress is not None:  # still finishes, and is listed as done
-                    progress.start(paths[i])
-                    progress.finish(done[i])
+    pool = ProcessPoolExecutor(
+        jobs, mp_context=multiprocessing.get_context("spawn"), initializer=interrupt.install_worker
+    )
+    pending: dict[Future[BagOutcome | None], int] = {}
+
+    def collect(future: Future[BagOutcome | None], i: int) -> None:
+        outcome = future.result()
+        if outcome is None:  # the worker was stopped before it finished this log
+            return
+        done[i] = outcome  # a log already running when the run stopped still counts
+        if progress is not None:
+            progress.start(paths[i])
+            progress.finish(outcome)
+
+    with interrupt.deferred():
+        try:
+            for i, (path, name) in enumerate(zip(paths, names)):
+                pending[pool.submit(_worker_job, path, one, out, name, threads)] = i
+            while pending:
+                if interrupt.requested():
+                    raise KeyboardInterrupt
+                finished, _ = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                for future in sorted(finished, key=lambda f: pending[f]):
+                    i = pending.pop(future)
+                    if future.cancelled():
+                        continue
+                    err = future.exception()
+                    if err is not None:
+                        if stop is None:  # the first stops the run: start no other log
+                            stop = err
+                            for rest in pending:
+                                rest.cancel()
+                        continue
+                    collect(future, i)
+        except KeyboardInterrupt as err:
+            # stop now, not when the running logs end: each worker unwinds the log it is on
+            # and says so; what came back whole is listed as done
+            _wind_down(pool, list(pending))
+            for future, i in sorted(pending.items(), key=lambda kv: kv[1]):
+                if future.done() and not future.cancelled() and future.exception() is None:
+                    collect(future, i)
+            raise RunInterrupted([done[k] for k in sorted(done)]) from err
+    pool.shutdown(wait=True)
     if stop is not None:
         if not isinstance(stop, one_line_errors()):
             raise stop
         raise RunStopped(str(stop), [done[k] for k in sorted(done)]) from stop
     return [done[i] for i in range(len(paths))]
+
+
+POLL_S = 0.2  # how often the parallel run looks for a stop request (SIGINT, SIGTERM)
+WIND_DOWN_S = 30.0  # how long stopped workers get to unwind before they are killed
+
+
+def _worker_job(
+    path: Path, cfg: AuditConfig, out: Path, name: str, threads: int
+) -> BagOutcome | None:
+    """`audit_and_write` in a --jobs worker; None when the run was stopped before the log was
+    done (`audit.interrupt.run_stoppable`)."""
+    from audit import interrupt
+
+    return interrupt.run_stoppable(
+        lambda: audit_and_write(path, cfg, out, name, torch_threads=threads)
+    )
+
+
+def _wind_down(pool: Any, running: Sequence[Any]) -> None:
+    """Cancel the logs not started, tell each worker to stop (SIGTERM: it unwinds the log it
+    is on, then answers every job with None) and wait for their answers; a pool that has not
+    answered within WIND_DOWN_S is killed."""
+    from concurrent.futures import wait
+
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle
+    # cancelled here, not by shutdown's cancel_futures, which does it later in the pool's own
+    # thread: a future cancelled that way never wakes `wait`
+    started = [f for f in running if not f.cancel()]
+    pool.shutdown(wait=False)
+    for proc in workers:
+        proc.terminate()
+    if wait(started, timeout=WIND_DOWN_S).not_done:
+        for proc in workers:
+            proc.kill()
+    for proc in workers:
+        proc.join()

@@ -29,6 +29,7 @@ exit codes:
   1  findings at or above the threshold in at least one log
   2  the run failed: bad input, bad config, unknown rule pack, a log that cannot be audited
      (the other logs are still audited and reported)
+  130, 143  stopped by Ctrl-C or SIGTERM; run-summary.json lists the logs done before it
 """
 
 RUN_EPILOG = (
@@ -244,7 +245,8 @@ def _write_json_atomic(path: Path, data: Any) -> None:
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)
 def run(args: argparse.Namespace) -> int:
-    from audit.errors import RunStopped
+    from audit import interrupt
+    from audit.errors import RunInterrupted, RunStopped
     from audit.pipeline import run_audit
 
     cfg = build_config(args)
@@ -255,18 +257,15 @@ def run(args: argparse.Namespace) -> int:
     progress = _Progress(len(logs), args.quiet, args.out)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
+    except RunInterrupted as stop:
+        # Ctrl-C or a scheduler's SIGTERM: the nightly job still learns what got done
+        reason = interrupt.describe()
+        _write_stopped_summary(args.out, logs, cfg, stop.outcomes, reason, interrupt.exit_code())
+        raise
     except RunStopped as stop:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
         # nightly job still finds its summary: the logs done before it, and the line why
-        done = {o.path for o in stop.outcomes}
-        entries = [_bag_entry(o, cfg, args.out) for o in stop.outcomes]
-        entries += [
-            {"input": str(p), "status": "not audited", "error": str(stop)}
-            for p in logs
-            if p not in done
-        ]
-        summary = _run_summary(logs, cfg, entries, stopped=True)
-        _write_json_atomic(args.out / "run-summary.json", {**summary, "error": str(stop)})
+        _write_stopped_summary(args.out, logs, cfg, stop.outcomes, str(stop), 2)
         raise
     finally:
         progress.close()
@@ -281,6 +280,30 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return int(summary["exit_code"])
+
+
+def _write_stopped_summary(
+    out: Path,
+    logs: Sequence[Path],
+    cfg: AuditConfig,
+    outcomes: Sequence[Any],
+    error: str,
+    exit_code: int,
+) -> None:
+    """run-summary.json of a run that stopped, in input order: the logs done, the rest
+    `not audited` (a log named twice is matched once per outcome)."""
+    done: dict[Path, list[Any]] = {}
+    for o in outcomes:
+        done.setdefault(o.path, []).append(o)
+    entries = [
+        _bag_entry(done[p].pop(0), cfg, out)
+        if done.get(p)
+        else {"input": str(p), "status": "not audited", "error": error}
+        for p in logs
+    ]
+    summary = _run_summary(logs, cfg, entries, stopped=True)
+    summary.update(exit_code=exit_code, error=error)
+    _write_json_atomic(out / "run-summary.json", summary)
 
 
 def _logs(args: argparse.Namespace) -> list[Path]:

@@ -359,3 +359,40 @@ def test_a_folder_stands_for_the_logs_under_it(
     err = capsys.readouterr().err
     _one_error_line(err)
     assert "no log in this folder" in err
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
+    jobs: str, tmp_path: Path
+) -> None:
+    # a scheduler's time limit: SIGTERM after the first log is done, while others run
+    import signal
+    import subprocess
+    import sys
+
+    logs = sorted(str(p) for p in SAMPLES.iterdir() if p.suffix in (".bag", ".mcap")) * 3
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "audit", *logs, "--out", str(out), "--jobs", jobs],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stderr is not None
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if "finding(s) in" in line:
+            proc.send_signal(signal.SIGTERM)
+            break
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=60) == 143, "".join(seen) + rest
+    assert "Traceback" not in rest and rest.strip().endswith("audit: stopped by SIGTERM")
+    run = json.loads((out / "run-summary.json").read_text())
+    assert run["exit_code"] == 143 and run["error"] == "stopped by SIGTERM"
+    statuses = [b["status"] for b in run["bags"]]
+    assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
+    # on disk: exactly the folders of the logs listed as done, each whole; no temp folder
+    listed = {Path(b["output"]).name for b in run["bags"] if b["status"] == "ok"}
+    on_disk = {p.name for p in out.iterdir()} - {"run-summary.json"}
+    assert on_disk == listed
+    assert all((out / name / "report.md").is_file() for name in listed)
