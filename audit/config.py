@@ -98,7 +98,8 @@ class InvokeConfig:
     dynamic_fraction: float = 1.0  # threshold = fraction * mean uncertainty over the bag
     calibrated_quantile: float = 0.95  # "calibrated": this quantile on the model's validation
     spread_s: float = 0.0  # an uncertain frame also invokes the frames this close to it
-    uncertainty: str = "aleatoric"  # "aleatoric" | "epistemic" | "distance" (feature density)
+    # "aleatoric" | "epistemic" | "distance" (feature density) | "temporal" (answer's spread)
+    uncertainty: str = "aleatoric"
 
 
 @dataclass(frozen=True)
@@ -153,7 +154,7 @@ INVOKE_MODES = ("always", "uncertainty")
 _CHOICES = {
     ("invoke", "mode"): INVOKE_MODES,
     ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
-    ("invoke", "uncertainty"): ("aleatoric", "epistemic", "distance"),
+    ("invoke", "uncertainty"): ("aleatoric", "epistemic", "distance", "temporal"),
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
 }

@@ -284,10 +284,15 @@ def _add_offline_light_claims(
     for frames, images in tables.camera.iter_batches(cfg.perception.batch):
         pred = model.predict(images)
         prob_red[frames] = pred.prob_red
-        unc[frames] = getattr(pred, key)
+        if key != "temporal":
+            unc[frames] = getattr(pred, key)
         dist[frames] = pred.distance
     gov = tables.governing
     has_light = gov["light_id"].to_numpy() != 0
+    if key == "temporal":  # over the log: how the answer moves around each frame
+        from perception.calibration import temporal_spread
+
+        unc = temporal_spread(prob_red, gov["light_id"].to_numpy())
     unc[~has_light] = np.nan  # the model's task is the governing light: no light, no question
     warning = _out_of_distribution(tables, model, dist[has_light])
     if warning:

@@ -35,7 +35,12 @@ from perception import (
     save_model,
     uncertainty_calibration,
 )
-from perception.calibration import CALIBRATION_KEY
+from perception.calibration import (
+    CALIBRATION_KEY,
+    TEMPORAL_HALF_WINDOW,
+    percentiles,
+    temporal_spread,
+)
 from perception.config import ModelConfig, Task
 from perception.raster import RASTER_CHANNELS, Pose, RasterSpec, rasterize
 from perception.registry import DENSITY_KEY
@@ -288,13 +293,19 @@ def train_command(
             trained.density = _fit_density(trained, data, train)
             metrics[DENSITY_KEY] = save_density(trained.density, model, out)
         metrics[CALIBRATION_KEY] = _light_calibration(trained, data, train)
+        temporal = _temporal_calibration(trained, bags, data, train, topics or {})
+        if temporal is not None:  # logs without light layout have no governing light
+            metrics[CALIBRATION_KEY]["temporal"] = temporal
+            metrics[CALIBRATION_KEY]["temporal_half_window"] = TEMPORAL_HALF_WINDOW
+        elif say:
+            say("no temporal calibration: no validation frame with a governing light in the logs")
     command = command_line or _describe(model, bags, out, train, stride, labels)
     path = save_model(trained, out, training_command=command, metrics=metrics)
     if say:
         say(_format_report(report))
         if CALIBRATION_KEY in metrics:
             calib = metrics[CALIBRATION_KEY]
-            kinds = [k for k in ("aleatoric", "epistemic", "distance") if k in calib]
+            kinds = [k for k in ("aleatoric", "epistemic", "distance", "temporal") if k in calib]
             bars = ", ".join(f"{kind} {calib[kind][95]:.3f}" for kind in kinds)
             say(f"calibration on {calib['frames']} held-out governed frames, 0.95 quantile: {bars}")
         written = [path, path.with_suffix(".pt")]
@@ -320,6 +331,44 @@ def _light_calibration(model: Model, data: Dataset, train: TrainConfig) -> dict[
     if not len(val):
         raise ConfigError("audit train: no validation frame with a governing light to calibrate")
     return uncertainty_calibration(model.predict(data.inputs[val], batch=train.batch))
+
+
+def _temporal_calibration(
+    model: LightModel,
+    bags: Sequence[Path],
+    data: Dataset,
+    train: TrainConfig,
+    topics: Mapping[Role, str],
+) -> list[float] | None:
+    """Percentiles of the temporal spread (perception.calibration.temporal_spread) on the
+    governed frames of the validation blocks, every frame of them (the audit asks about every
+    frame; training may have used a stride), the window never reaching outside its block: like
+    the other calibrations, on frames the weights were never fitted on. None where no such
+    frame has a governing light (logs without the traffic-light layout)."""
+    _, val = split_indices(len(data.labels), train.val_fraction, train.seed, data.groups)
+    blocks = np.unique(data.groups[val])
+    values: list[np.ndarray] = []
+    for b, path in enumerate(bags):
+        mine = blocks[blocks // 1_000_000 == b] % 1_000_000
+        if not len(mine):
+            continue
+        tables = _read(Path(path), topics)
+        assert tables.camera is not None  # light_dataset checked it
+        prob = np.full(tables.n_frames, np.nan)
+        for frames, images in tables.camera.iter_batches(256):
+            keep = np.isin(frames // BLOCK_FRAMES, mine)
+            if keep.any():
+                prob[frames[keep]] = model.predict(images[keep], batch=train.batch).prob_red
+        light = tables.governing["light_id"].to_numpy()
+        # a window stops at its block's edge: the neighbouring block may be a training one
+        block_of = np.arange(tables.n_frames) // BLOCK_FRAMES
+        for block in mine:
+            inside = block_of == block
+            spread = temporal_spread(np.where(inside, prob, np.nan), np.where(inside, light, 0))
+            values.append(spread[inside & (light != 0)])
+    if not values or not np.isfinite(np.concatenate(values)).any():
+        return None
+    return percentiles(np.concatenate(values))
 
 
 def _describe(

@@ -39,6 +39,10 @@ SETUPS: dict[str, str] = {
         'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n'
         'uncertainty = "epistemic"\n'
     ),
+    "calibrated_temporal": (
+        'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n'
+        'uncertainty = "temporal"\n'
+    ),
 }
 
 

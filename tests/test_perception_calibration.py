@@ -57,3 +57,22 @@ def test_bad_kind_or_quantile(kind: str, quantile: float, needle: str) -> None:
 def test_no_frames_no_calibration() -> None:
     with pytest.raises(ModelError, match="at least one"):
         uncertainty_calibration(_pred(np.zeros(0)))
+
+
+def test_temporal_spread_is_the_std_over_the_same_light_within_the_window() -> None:
+    from perception.calibration import temporal_spread
+
+    p = np.array([0.1, 0.9, 0.1, 0.9, 0.1, 0.2, 0.2, 0.2, 0.8, np.nan])
+    light = np.array([0, 7, 7, 7, 7, 7, 9, 9, 9, 9])
+    got = temporal_spread(p, light, half_window=1)
+    assert np.isnan(got[0])  # no light governs: no question asked
+    assert got[1] == pytest.approx(np.std([0.9, 0.1]))  # frame 0 is no light's
+    assert got[2] == pytest.approx(np.std([0.9, 0.1, 0.9]))
+    assert got[5] == pytest.approx(np.std([0.1, 0.2]))  # frame 6 is another light's
+    assert got[6] == pytest.approx(0.0)  # a steady answer does not move
+    assert got[8] == pytest.approx(np.std([0.2, 0.8]))  # frame 9 gave no answer
+    assert np.isnan(got[9])
+    # a wider window sees more of the flicker; zero width sees none
+    assert np.nanmax(temporal_spread(p, light, half_window=0)) == 0.0
+    with pytest.raises(ModelError, match="light ids"):
+        temporal_spread(p, light[:-1])

@@ -162,6 +162,25 @@ def test_distance_gate_reads_the_model_density(tmp_path: Path) -> None:
     assert not [w for w in summary["warnings"] if "outside its training data" in w]
 
 
+def test_temporal_gate_reads_its_calibration_and_reasons_where_the_answer_moves(
+    tmp_path: Path,
+) -> None:
+    from perception import calibrated_threshold, load_light_model
+
+    config = tmp_path / "audit.toml"
+    config.write_text(
+        '[invoke]\nmode = "uncertainty"\nthreshold = "calibrated"\nuncertainty = "temporal"\n'
+    )
+    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    assert main([*args, "--quiet"]) in (0, 1)
+    summary = json.loads((tmp_path / "o" / "clean_grid" / "summary.json").read_text())
+    expected = calibrated_threshold(load_light_model("tl_evidential").config, "temporal", 0.95)
+    assert summary["invocation"]["uncertainty"] == "temporal"
+    assert summary["invocation"]["threshold_value"] == pytest.approx(expected)
+    # clear weather: the model's answer holds still on most governed frames
+    assert 0 < summary["frames_reasoned"] < 0.2 * summary["frames_total"]
+
+
 def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     rain = SAMPLES / "town_spider_200_rain.mcap"
     assert main([str(rain), "--perception", "--out", str(tmp_path), "--quiet"]) == 1

@@ -20,7 +20,7 @@ from audit.train import (
     train_command,
 )
 from audit.train_args import add_train_arguments
-from perception import calibrated_threshold, default_config, load_light_model
+from perception import ModelError, calibrated_threshold, default_config, load_light_model
 from perception.raster import RASTER_CHANNELS, RasterSpec
 from tests.bagfactory import BagSpec, write_bag
 
@@ -117,6 +117,10 @@ def test_train_cli_glue_writes_weights_that_load(
     assert model.density is not None
     assert len(calib["distance"]) == 101 and calib["distance"] == sorted(calib["distance"])
     assert np.isfinite(model.predict(np.zeros((2, 48, 64, 3), dtype=np.uint8)).distance).all()
+    # these synthetic logs carry no light layout, so no governing light: no temporal bar, said
+    assert "temporal" not in calib and "no temporal calibration" in printed
+    with pytest.raises(ModelError, match="calibration"):
+        calibrated_threshold(model.config, "temporal", 0.95)
 
 
 def test_train_without_bags_is_a_config_error() -> None:
