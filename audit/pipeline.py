@@ -7,13 +7,14 @@ sequential driver the CLI uses, and writes each bag's reports.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
 import platform
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -667,7 +668,7 @@ def _run_parallel(
             progress.start(paths[i])
             progress.finish(outcome)
 
-    with interrupt.deferred():
+    with interrupt.deferred(), _shut_down_after(pool):
         try:
             for i, (path, name) in enumerate(zip(paths, names)):
                 pending[pool.submit(_worker_job, path, one, out, name, threads)] = i
@@ -695,12 +696,21 @@ def _run_parallel(
                 if future.done() and not future.cancelled() and future.exception() is None:
                     collect(future, i)
             raise RunInterrupted([done[k] for k in sorted(done)]) from err
-    pool.shutdown(wait=True)
     if stop is not None:
         if not isinstance(stop, one_line_errors()):
             raise stop
         raise RunStopped(str(stop), [done[k] for k in sorted(done)]) from stop
     return [done[i] for i in range(len(paths))]
+
+
+@contextlib.contextmanager
+def _shut_down_after(pool: Any) -> Iterator[None]:
+    """The pool is shut down however the run ends (a stopped run has cancelled its queue and
+    ended its workers already; shutting down again is a no-op then)."""
+    try:
+        yield
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 POLL_S = 0.2  # how often the parallel run looks for a stop request (SIGINT, SIGTERM)

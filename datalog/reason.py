@@ -11,6 +11,7 @@ pyDatalog is pure Python under the GIL, and its state is per thread anyway).
 from __future__ import annotations
 
 import multiprocessing
+import signal
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -136,13 +137,28 @@ def _run_forked(index: int) -> WindowResult:
     return _run_task(_FORKED_TASKS[index])
 
 
+def _worker_signals() -> None:
+    """A forked worker ends quietly on SIGTERM, from its pool or from a scheduler that signals
+    the whole process group: the parent's handler (the CLI turns SIGTERM into KeyboardInterrupt)
+    would print a traceback per worker, and dying on the spot (SIG_DFL) can leave the pool's
+    task-queue lock held, on which the parent's `terminate` then waits forever. SystemExit
+    unwinds the lock and prints nothing. Ctrl-C, which reaches every process of the terminal's
+    group, is the parent's to act on: it ends the pool."""
+    signal.signal(signal.SIGTERM, _exit_quietly)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _exit_quietly(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
+
+
 def _run_all(tasks: list[Task], workers: int) -> list[WindowResult]:
     if workers <= 1 or len(tasks) <= 1:
         return [_run_task(t) for t in tasks]
     ctx = multiprocessing.get_context("fork")
     _FORKED_TASKS[:] = tasks
     try:
-        with ctx.Pool(min(workers, len(tasks))) as pool:
+        with ctx.Pool(min(workers, len(tasks)), initializer=_worker_signals) as pool:
             return pool.map(_run_forked, range(len(tasks)), chunksize=1)
     finally:
         _FORKED_TASKS.clear()

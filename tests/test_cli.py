@@ -396,3 +396,27 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
     on_disk = {p.name for p in out.iterdir()} - {"run-summary.json"}
     assert on_disk == listed
     assert all((out / name / "report.md").is_file() for name in listed)
+
+
+def _reasoning_worker_that_waits() -> None:
+    import time
+
+    from datalog import reason as reasoning
+
+    reasoning._worker_signals()
+    time.sleep(30)
+
+
+def test_a_forked_reasoning_worker_ends_quietly_on_sigterm() -> None:
+    # a scheduler signals the whole group: a worker must unwind (SystemExit releases the pool's
+    # queue lock, on which terminate() would otherwise hang), not die mid-lock (-15), nor
+    # raise the CLI's KeyboardInterrupt with a traceback (exit code 1)
+    import multiprocessing
+    import time
+
+    proc = multiprocessing.get_context("fork").Process(target=_reasoning_worker_that_waits)
+    proc.start()
+    time.sleep(0.5)
+    proc.terminate()
+    proc.join(10)
+    assert proc.exitcode == 143
