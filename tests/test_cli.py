@@ -399,11 +399,11 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
 
 
 def _reasoning_worker_that_waits() -> None:
+    import importlib
     import time
 
-    from datalog import reason as reasoning
-
-    reasoning._worker_signals()
+    # the module, not the function `datalog.reason` that its package exports under that name
+    importlib.import_module("datalog.reason")._worker_signals()
     time.sleep(30)
 
 
