@@ -8,7 +8,8 @@ Why not `rosbags.highlevel.AnyReader` as a whole: it parses every connection's e
 definition at open and fails for the whole bag when one cannot be parsed (ROS2 service-event
 schemas). Here each connection gets its own typestore, built lazily from its own definition
 (or the project's default store when the bag embeds none), so one undecodable topic costs
-only that topic. This module, `read.py` and `fastobjects.py` are the only readers of rosbags.
+only that topic. This module, `read.py`, `fastobjects.py` and `recover.py` (logs cut off
+before their index or footer was written) are the only readers of log files.
 """
 
 from __future__ import annotations
@@ -288,7 +289,14 @@ def _is_file(path: Path, suffix: str) -> bool:
 
 @register_format("ros1", lambda p: _is_file(p, ".bag"))
 def _open_ros1(path: Path) -> Container:
-    return _ReaderContainer(path, _open_reader(path, ros1=True), ros1=True)
+    try:
+        return _ReaderContainer(path, _open_reader(path, ros1=True), ros1=True)
+    except IngestError as err:
+        from audit.ingest.recover import ROS1_MAGIC, recover_ros1
+
+        if not _head(path, len(ROS1_MAGIC) + 1).startswith(ROS1_MAGIC):
+            raise
+        return _recovered(err, lambda: recover_ros1(path, "its index is missing or damaged"))
 
 
 @register_format("rosbag2", lambda p: p.is_dir() and (p / "metadata.yaml").is_file())
@@ -300,7 +308,23 @@ def _open_rosbag2(path: Path) -> Container:
 def _open_mcap(path: Path) -> Container:
     if not _head(path, 8).startswith(b"\x89MCAP"):
         raise IngestError(f"{path}: not an MCAP file (bad magic)")
-    return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
+    try:
+        return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
+    except IngestError as err:
+        from audit.ingest.recover import recover_mcap
+
+        return _recovered(err, lambda: recover_mcap(path, "its summary or footer is missing"))
+
+
+def _recovered(err: IngestError, recover: Callable[[], Container]) -> Container:
+    """A cut-off log read from its front (audit.ingest.recover); where nothing can be
+    recovered, the reader's own error stands."""
+    try:
+        return recover()
+    except IngestError:
+        raise err from None
+    except Exception:  # the recovery scan met something stranger than a cut: same
+        raise err from None
 
 
 @register_format("db3", lambda p: _is_file(p, ".db3"))

@@ -1,0 +1,275 @@
+"""Recovery of logs whose recording was cut off: a ROS1 bag without its index, an MCAP file
+without its footer.
+
+A recorder that crashes or loses power leaves the file's end unwritten: ROS1 `rosbag record`
+writes the index (connection and chunk records after the last chunk) only when it closes, and
+an MCAP writer its summary and footer. rosbags refuses both files ("Bag index looks damaged",
+"File end magic is invalid"), so the whole drive would be lost for want of its last seconds.
+Both formats can be read from the front instead: a ROS1 bag's chunks carry the connection
+records of the connections first seen in them, and an MCAP file's records come in order. This
+module scans them that way, keeps every record before the cut, and hands the messages out like
+any other container; the log's warnings say how much was read and that the tail is missing.
+
+Everything read is held in memory (the file's size at most): recovery is the exception path.
+This module, `formats.py`, `read.py` and `fastobjects.py` are the only readers of log files.
+"""
+
+from __future__ import annotations
+
+import bz2
+import heapq
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+from rosbags.interfaces import (
+    Connection,
+    ConnectionExtRosbag1,
+    ConnectionExtRosbag2,
+    MessageDefinition,
+    MessageDefinitionFormat,
+)
+
+from audit.errors import IngestError
+from audit.ingest.formats import Container
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_OP_MSG, _OP_BAG_HEADER, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 2, 3, 4, 5, 6, 7
+
+
+class RecoveredContainer(Container):
+    """Messages read from the front of a cut-off log, held in memory."""
+
+    def __init__(self, path: Path, ros1: bool) -> None:
+        super().__init__(path, ros1)
+        self._conns: list[Connection] = []
+        self._messages: dict[int, list[tuple[int, bytes]]] = {}  # connection id -> (ns, raw)
+
+    def connections(self) -> list[Connection]:
+        return self._conns
+
+    def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
+        streams = [
+            ((ns, i, c, raw) for ns, raw in self._messages.get(c.id, ()))
+            for i, c in enumerate(conns)
+        ]
+        for ns, _i, conn, raw in heapq.merge(*streams, key=lambda m: (m[0], m[1])):
+            yield conn, ns, raw
+
+    def _add_message(self, conn_id: int, ns: int, raw: bytes) -> None:
+        self._messages.setdefault(conn_id, []).append((ns, raw))
+
+    def _finish(self, what: str) -> RecoveredContainer:
+        """Counts, time order, and the note that says what was recovered; or an error line."""
+        known = {c.id for c in self._conns}
+        count = {cid: len(msgs) for cid, msgs in self._messages.items() if cid in known}
+        if not sum(count.values()):
+            raise IngestError(f"{self.path}: {what}, and no message could be recovered from it")
+        for msgs in self._messages.values():
+            msgs.sort(key=lambda m: m[0])
+        self._conns = [c._replace(msgcount=count.get(c.id, 0)) for c in self._conns]
+        stamps = [m[0] for msgs in self._messages.values() for m in msgs]
+        span = (max(stamps) - min(stamps)) / 1e9
+        self.notes.append(
+            f"{self.path}: {what}: the recording was cut off; read {sum(count.values())} "
+            f"messages ({span:.1f} s) from the front of the file, and whatever came after the "
+            "cut is missing"
+        )
+        return self
+
+
+# --- ROS1 ------------------------------------------------------------------------------------
+
+
+def _fields(buf: bytes) -> dict[str, bytes]:
+    """A ROS1 record header: length-prefixed `name=value` fields."""
+    out: dict[str, bytes] = {}
+    pos = 0
+    while pos + 4 <= len(buf):
+        (n,) = struct.unpack_from("<I", buf, pos)
+        field = buf[pos + 4 : pos + 4 + n]
+        if len(field) < n or b"=" not in field:
+            raise ValueError("malformed record header")
+        name, value = field.split(b"=", 1)
+        out[name.decode("ascii", "replace")] = value
+        pos += 4 + n
+    return out
+
+
+def _records(buf: bytes, pos: int = 0) -> Iterator[tuple[dict[str, bytes], bytes]]:
+    """(header fields, data) of each whole record from `pos`; stops at the first cut one."""
+    while pos + 4 <= len(buf):
+        (hlen,) = struct.unpack_from("<I", buf, pos)
+        if pos + 4 + hlen + 4 > len(buf):
+            return
+        header = buf[pos + 4 : pos + 4 + hlen]
+        (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
+        start = pos + 8 + hlen
+        if start + dlen > len(buf):
+            return
+        yield _fields(header), buf[start : start + dlen]
+        pos = start + dlen
+
+
+def _ros1_type(name: str) -> str:
+    """`pkg/Type` as rosbags names it: `pkg/msg/Type`."""
+    pkg, _, rest = name.partition("/")
+    return name if "/msg/" in name or not rest else f"{pkg}/msg/{rest}"
+
+
+def _decompress(compression: bytes, data: bytes) -> bytes:
+    if compression == b"none":
+        return data
+    if compression == b"bz2":
+        return bz2.decompress(data)
+    if compression == b"lz4":
+        import lz4.frame  # rosbags' own dependency
+
+        return bytes(lz4.frame.decompress(data))
+    raise ValueError(f"unknown chunk compression {compression.decode('ascii', 'replace')}")
+
+
+def recover_ros1(path: Path, why: str) -> RecoveredContainer:
+    """Scan a ROS1 bag whose index is missing or damaged from its first chunk on."""
+    buf = path.read_bytes()
+    if not buf.startswith(ROS1_MAGIC):
+        raise IngestError(f"{path}: {why}, and it is not a ROS1 bag (no #ROSBAG V2.0 line)")
+    out = RecoveredContainer(path, ros1=True)
+    seen: set[int] = set()
+
+    def take(records: Iterator[tuple[dict[str, bytes], bytes]]) -> None:
+        for header, data in records:
+            op = header.get("op", b"\0")[0]
+            if op == _OP_CONN:
+                cid = struct.unpack("<I", header["conn"])[0]
+                if cid in seen:
+                    continue
+                seen.add(cid)
+                info = _fields(data)
+                topic = header.get("topic", info.get("topic", b"")).decode()
+                latching = info.get("latching")
+                out._conns.append(
+                    Connection(
+                        id=cid,
+                        topic=topic,
+                        msgtype=_ros1_type(info["type"].decode()),
+                        msgdef=MessageDefinition(
+                            MessageDefinitionFormat.MSG,
+                            info.get("message_definition", b"").decode(),
+                        ),
+                        digest=info.get("md5sum", b"").decode(),
+                        msgcount=0,
+                        ext=ConnectionExtRosbag1(
+                            callerid=info["callerid"].decode() if "callerid" in info else None,
+                            latching=int(latching.decode()) if latching else None,
+                        ),
+                        owner=out,
+                    )
+                )
+            elif op == _OP_MSG:
+                sec, nsec = struct.unpack("<II", header["time"])
+                out._add_message(struct.unpack("<I", header["conn"])[0], sec * 10**9 + nsec, data)
+
+    for header, data in _records(buf, len(ROS1_MAGIC)):
+        op = header.get("op", b"\0")[0]
+        if op == _OP_CHUNK:
+            try:
+                inner = _decompress(header.get("compression", b"none"), data)
+            except Exception:  # a damaged chunk: what follows it may still read
+                continue
+            take(_records(inner))
+        elif op in (_OP_CONN, _OP_MSG):  # unchunked bags
+            take(iter([(header, data)]))
+    # the chunk the cut fell inside: its whole records before the cut still read
+    tail = _cut_chunk(buf)
+    if tail is not None:
+        take(_records(tail))
+    return out._finish(why)
+
+
+def _cut_chunk(buf: bytes) -> bytes | None:
+    """The records of the chunk that the cut fell inside, as far as they decompress."""
+    pos, last = len(ROS1_MAGIC), None
+    while pos + 4 <= len(buf):
+        (hlen,) = struct.unpack_from("<I", buf, pos)
+        if pos + 8 + hlen > len(buf):
+            return None
+        try:
+            header = _fields(buf[pos + 4 : pos + 4 + hlen])
+        except ValueError:
+            return None
+        (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
+        start = pos + 8 + hlen
+        if start + dlen > len(buf):
+            last = header, buf[start:]
+            break
+        pos = start + dlen
+    if last is None:
+        return None
+    header, data = last
+    if header.get("op", b"\0")[0] != _OP_CHUNK:
+        return None
+    return _decompress_front(header.get("compression", b"none"), data)
+
+
+def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
+    """As much of a cut chunk as decompresses: its whole blocks (lz4) or stream (bz2)."""
+    try:
+        if compression == b"none":
+            return data
+        if compression == b"bz2":
+            return bz2.BZ2Decompressor().decompress(data)
+        if compression == b"lz4":
+            import lz4.frame
+
+            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+    except Exception:
+        return None
+    return None
+
+
+# --- MCAP ------------------------------------------------------------------------------------
+
+
+def recover_mcap(path: Path, why: str) -> RecoveredContainer:
+    """Read an MCAP file record by record from the front (no summary or footer needed)."""
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    out = RecoveredContainer(path, ros1=False)
+    schemas: dict[int, Any] = {}
+    with path.open("rb") as f:
+        try:
+            for record in StreamReader(f, skip_magic=False).records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    conn = _mcap_connection(record, schemas.get(record.schema_id), out)
+                    if conn is not None:
+                        out._conns.append(conn)
+                elif isinstance(record, Message):
+                    out._add_message(record.channel_id, record.log_time, bytes(record.data))
+        except Exception:  # the cut: a record or chunk that ends early, or the missing footer
+            pass
+    return out._finish(why)
+
+
+def _mcap_connection(channel: Any, schema: Any, owner: object) -> Connection | None:
+    if schema is None or channel.message_encoding != "cdr":
+        return None  # not a ROS 2 topic: nothing here could decode it
+    fmt = {"ros2msg": MessageDefinitionFormat.MSG, "ros2idl": MessageDefinitionFormat.IDL}.get(
+        schema.encoding, MessageDefinitionFormat.NONE
+    )
+    return Connection(
+        id=channel.id,
+        topic=channel.topic,
+        msgtype=schema.name,
+        msgdef=MessageDefinition(
+            fmt, schema.data.decode() if fmt != MessageDefinitionFormat.NONE else ""
+        ),
+        digest="",
+        msgcount=0,
+        ext=ConnectionExtRosbag2(serialization_format="cdr", offered_qos_profiles=[]),
+        owner=owner,
+    )

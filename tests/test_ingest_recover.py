@@ -1,0 +1,75 @@
+"""A recording cut off mid-drive (no ROS1 index, no MCAP footer) costs its tail, not the log."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from audit.cli import main
+from audit.errors import IngestError
+from audit.ingest import read_log
+from audit.ingest.tables import DEFAULT_TOPICS
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
+
+
+def _cut(src: Path, dest: Path, share: float) -> Path:
+    data = src.read_bytes()
+    dest.write_bytes(data[: int(len(data) * share)])
+    return dest
+
+
+@pytest.mark.parametrize("name", ["town_grid_100.bag", "town_spider_200_rain.mcap"])
+@pytest.mark.parametrize("share", [0.3, 0.6, 0.9])
+def test_a_cut_off_log_reads_its_front(name: str, share: float, tmp_path: Path) -> None:
+    full = read_log(SAMPLES / name, DEFAULT_TOPICS)
+    cut = read_log(_cut(SAMPLES / name, tmp_path / name, share), DEFAULT_TOPICS)
+    assert 0 < cut.n_frames <= full.n_frames
+    if share < 0.9:
+        assert cut.n_frames < full.n_frames
+    # the frames read are the drive's first ones, message for message
+    n = cut.n_frames
+    assert np.array_equal(cut.stamps_ns, full.stamps_ns[:n])
+    assert np.allclose(cut.ego["x_m"].to_numpy(), full.ego["x_m"].to_numpy()[:n])
+    labels = "/labels/traffic_light"
+    assert len(cut.light_claims[labels]) > 0
+    notes = [w for w in cut.warnings if "cut off" in w]
+    assert len(notes) == 1 and str(tmp_path / name) in notes[0]
+    # an intact log takes the normal path and says nothing of the kind
+    assert not [w for w in full.warnings if "cut off" in w]
+
+
+def test_the_cut_inside_a_compressed_chunk_still_yields_its_whole_records(
+    tmp_path: Path,
+) -> None:
+    # the sample's first lz4 chunk holds frames 0 to 132: cut inside it, some still read
+    cut = read_log(_cut(SAMPLES / "town_grid_100.bag", tmp_path / "c.bag", 0.2), DEFAULT_TOPICS)
+    assert 0 < cut.n_frames < 133
+
+
+@pytest.mark.parametrize(
+    ("name", "head"),
+    [("x.bag", b"#ROSBAG V2.0\n" + b"\x07" * 40), ("x.mcap", b"\x89MCAP0\r\n" + b"\x00" * 40)],
+)
+def test_nothing_recoverable_keeps_the_readers_own_error(
+    name: str, head: bytes, tmp_path: Path
+) -> None:
+    path = tmp_path / name
+    path.write_bytes(head)
+    with pytest.raises(IngestError) as err:
+        read_log(path, DEFAULT_TOPICS)
+    text = str(err.value)
+    assert str(path) in text and "cannot open the log" in text and "\n" not in text
+
+
+def test_a_nightly_run_audits_the_cut_off_log_and_says_so(tmp_path: Path) -> None:
+    bag = _cut(SAMPLES / "town_grid_100.bag", tmp_path / "crashed.bag", 0.9)
+    assert main([str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    run = json.loads((tmp_path / "out" / "run-summary.json").read_text())
+    entry = run["bags"][0]
+    assert entry["status"] == "ok" and entry["findings"] >= 1
+    assert [w for w in entry["warnings"] if "recording was cut off" in w]
+    assert "recording was cut off" in (tmp_path / "out" / "crashed" / "report.md").read_text()
