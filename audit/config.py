@@ -151,10 +151,11 @@ _SECTIONS: dict[str, type] = {
     "report": ReportConfig,
 }
 INVOKE_MODES = ("always", "uncertainty")
+UNCERTAINTY_KINDS = ("aleatoric", "epistemic", "distance", "temporal")
 _CHOICES = {
     ("invoke", "mode"): INVOKE_MODES,
     ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
-    ("invoke", "uncertainty"): ("aleatoric", "epistemic", "distance", "temporal"),
+    ("invoke", "uncertainty"): UNCERTAINTY_KINDS,
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
 }

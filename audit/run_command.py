@@ -15,6 +15,7 @@ from typing import Any
 from audit.cli import command
 from audit.config import (
     INVOKE_MODES,
+    UNCERTAINTY_KINDS,
     AuditConfig,
     InvokeConfig,
     PerceptionConfig,
@@ -45,7 +46,8 @@ outputs, one folder per log: <out>/<log name>/
   findings.csv   one row per incident (schema: docs/findings.md)
   frames.csv     per frame and claim stream: claimed, inferred, corrected
   report.md      summary per rule and source, then every incident explained, with pictures
-  summary.json   counts, evidence coverage, inputs, versions, timings
+  summary.json   counts, evidence coverage, inputs, versions, timings, warnings
+  timeline.mcap  findings and per-frame verdicts on the log's clock (a Foxglove timeline)
 and <out>/run-summary.json over all logs (for nightly jobs).
 
 """
@@ -97,6 +99,13 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
         "default), 'calibrated' (a quantile of the model's uncertainty on its own "
         "validation frames) or a number",
+    )
+    p.add_argument(
+        "--uncertainty",
+        choices=UNCERTAINTY_KINDS,
+        help="which uncertainty --invoke uncertainty gates on ([invoke] uncertainty, default "
+        "aleatoric): the paper's aleatoric or epistemic, the feature distance to the "
+        "training data, or the temporal spread of the answer over neighbouring frames",
     )
     p.add_argument(
         "--merge-gap",
@@ -152,6 +161,8 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
                     f"--threshold {args.threshold!r}: expected 'dynamic', 'calibrated' or a number"
                 ) from None
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
+    if getattr(args, "uncertainty", None):
+        invoke = dataclasses.replace(invoke, uncertainty=args.uncertainty)
     changes["invoke"] = invoke
     merge_gap = getattr(args, "merge_gap", None)
     if merge_gap is not None:

@@ -167,11 +167,8 @@ def test_temporal_gate_reads_its_calibration_and_reasons_where_the_answer_moves(
 ) -> None:
     from perception import calibrated_threshold, load_light_model
 
-    config = tmp_path / "audit.toml"
-    config.write_text(
-        '[invoke]\nmode = "uncertainty"\nthreshold = "calibrated"\nuncertainty = "temporal"\n'
-    )
-    args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
+    gate = ["--invoke", "uncertainty", "--threshold", "calibrated", "--uncertainty", "temporal"]
+    args = [str(BAG), "--perception", *gate, "--out", str(tmp_path / "o")]
     assert main([*args, "--quiet"]) in (0, 1)
     summary = json.loads((tmp_path / "o" / "clean_grid" / "summary.json").read_text())
     expected = calibrated_threshold(load_light_model("tl_evidential").config, "temporal", 0.95)
