@@ -48,7 +48,7 @@ outputs, one folder per log: <out>/<log name>/
   report.md      summary per rule and source, then every incident explained, with pictures
   summary.json   counts, evidence coverage, inputs, versions, timings, warnings
   timeline.mcap  findings and per-frame verdicts on the log's clock (a Foxglove timeline)
-and <out>/run-summary.json over all logs (for nightly jobs).
+and <out>/run-summary.json over all logs (for nightly jobs), <out>/index.md (for people).
 
 """
     + EXIT_CODES
@@ -244,14 +244,26 @@ class _Progress:
 
 
 def _write_json_atomic(path: Path, data: Any) -> None:
+    _write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def _write_text(path: Path, text: str) -> None:
     from audit.atomic import write_text_atomic
     from reports.errors import ReportError
 
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        write_text_atomic(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+        write_text_atomic(path, text)
     except OSError as err:
         raise ReportError(f"{path}: cannot write ({err})") from err
+
+
+def _write_run_summary(out: Path, summary: dict[str, Any]) -> None:
+    """run-summary.json for the machines and index.md, the same on one page, for people."""
+    from reports.run_index import render_run_index
+
+    _write_json_atomic(out / "run-summary.json", summary)
+    _write_text(out / "index.md", render_run_index(summary, out))
 
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", _setup_run)
@@ -282,7 +294,7 @@ def run(args: argparse.Namespace) -> int:
         progress.close()
     bags = [_bag_entry(outcome, cfg, args.out) for outcome in outcomes]
     summary = _run_summary(logs, cfg, bags)
-    _write_json_atomic(args.out / "run-summary.json", summary)
+    _write_run_summary(args.out, summary)
     if not args.quiet and len(logs) > 1:
         print(
             f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
@@ -314,7 +326,7 @@ def _write_stopped_summary(
     ]
     summary = _run_summary(logs, cfg, entries, stopped=True)
     summary.update(exit_code=exit_code, error=error)
-    _write_json_atomic(out / "run-summary.json", summary)
+    _write_run_summary(out, summary)
 
 
 def _logs(args: argparse.Namespace) -> list[Path]:

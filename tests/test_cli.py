@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -99,6 +100,12 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     run = json.loads((tmp_path / "c" / "run-summary.json").read_text())
     assert [b["status"] for b in run["bags"]] == ["failed", "ok"]
     assert (tmp_path / "c" / "clean_grid" / "report.md").is_file()
+    # the same on one page for people: every log a row, each audited one linked to its report
+    index = (tmp_path / "c" / "index.md").read_text()
+    assert "2 logs: 1 audited" in index and "Exit code 2" in index
+    assert f"| {broken} | failed: " in index
+    links = re.findall(r"\[report\.md\]\(([^)]+)\)", index)
+    assert links == ["clean_grid/report.md"] and (tmp_path / "c" / links[0]).is_file()
     _one_error_line(capsys.readouterr().err)
 
 
@@ -393,7 +400,7 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
     assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
     # on disk: exactly the folders of the logs listed as done, each whole; no temp folder
     listed = {Path(b["output"]).name for b in run["bags"] if b["status"] == "ok"}
-    on_disk = {p.name for p in out.iterdir()} - {"run-summary.json"}
+    on_disk = {p.name for p in out.iterdir()} - {"run-summary.json", "index.md"}
     assert on_disk == listed
     assert all((out / name / "report.md").is_file() for name in listed)
 

@@ -1,0 +1,61 @@
+"""index.md of a run: every log of `audit LOG ...` on one page, for a person opening the
+nightly folder (the machines read run-summary.json, from which this page is made)."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from reports.markdown import _cell
+
+
+def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
+    """The page for run-summary.json `summary`; links are relative to `out`, where it lies."""
+    bags: Sequence[Mapping[str, Any]] = summary.get("bags", [])
+    failed = [b for b in bags if b.get("status") != "ok"]
+    lines = ["# Audit run", ""]
+    lines.append(
+        f"{summary.get('logs', len(bags))} logs: {len(bags) - len(failed)} audited, "
+        f"{summary.get('logs_with_findings', 0)} with findings at or above "
+        f"{summary.get('min_severity', 'warning')}, {len(failed)} not audited. "
+        f"Exit code {summary.get('exit_code', '')}."
+    )
+    if summary.get("error"):
+        lines += ["", f"The run stopped: {_cell(summary['error'])}."]
+    lines += [
+        "",
+        "| log | status | findings | at or above threshold | frames | warnings | report |",
+        "|---|---|---:|---:|---:|---:|---|",
+    ]
+    for b in bags:
+        report = ""
+        if b.get("status") == "ok" and b.get("output"):
+            target = Path(str(b["output"])) / "report.md"
+            report = f"[report.md]({_link(target, out)})"
+        status = str(b.get("status", ""))
+        if status != "ok" and b.get("error"):
+            status = f"{status}: {b['error']}"
+        warnings = b.get("warnings")
+        lines.append(
+            f"| {_cell(b.get('input', ''))} | {_cell(status)} | {b.get('findings', '')} "
+            f"| {b.get('findings_at_or_above_threshold', '')} | {b.get('frames', '')} "
+            f"| {len(warnings) if isinstance(warnings, list) else ''} | {report} |"
+        )
+    nothing = [b for b in bags if b.get("status") == "ok" and b.get("claim_sources") == []]
+    if nothing:
+        lines += [
+            "",
+            f"{len(nothing)} of the audited logs had no claim stream, so their zero findings "
+            "mean nothing was audited: " + ", ".join(_cell(b["input"]) for b in nothing) + ".",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _link(target: Path, out: Path) -> str:
+    try:
+        rel = Path(os.path.relpath(target, out))
+    except ValueError:  # another drive (Windows): the absolute path then
+        rel = target
+    return rel.as_posix().replace(" ", "%20").replace("(", "%28").replace(")", "%29")
