@@ -29,7 +29,8 @@ def _on_term(signum: int, frame: FrameType | None) -> None:
 
 
 def install() -> Callable[[], None]:
-    """Make SIGTERM raise KeyboardInterrupt in this process (the CLI; each --jobs worker).
+    """Make SIGTERM raise KeyboardInterrupt in this process (the CLI; --jobs workers have
+    `install_worker`, forked reasoning workers `datalog.reason._worker_signals`).
     Returns what puts the previous handler back (the CLI called in-process, from tests).
     Off the main thread, where signals cannot be handled, it changes nothing."""
     global _received

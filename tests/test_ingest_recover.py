@@ -73,3 +73,14 @@ def test_a_nightly_run_audits_the_cut_off_log_and_says_so(tmp_path: Path) -> Non
     assert entry["status"] == "ok" and entry["findings"] >= 1
     assert [w for w in entry["warnings"] if "recording was cut off" in w]
     assert "recording was cut off" in (tmp_path / "out" / "crashed" / "report.md").read_text()
+
+
+def test_a_damaged_record_ends_the_scan_not_the_log(tmp_path: Path) -> None:
+    data = bytearray((SAMPLES / "town_grid_100.bag").read_bytes())
+    data = data[: int(len(data) * 0.7)]
+    start = int(len(data) * 0.65)  # garbage lengths inside the later part of the file
+    data[start : start + 64] = b"\xff" * 64
+    path = tmp_path / "damaged.bag"
+    path.write_bytes(bytes(data))
+    t = read_log(path, DEFAULT_TOPICS)
+    assert t.n_frames > 0 and [w for w in t.warnings if "cut off (or damaged)" in w]

@@ -17,6 +17,7 @@ This module, `formats.py`, `read.py` and `fastobjects.py` are the only readers o
 from __future__ import annotations
 
 import bz2
+import contextlib
 import heapq
 import struct
 from collections.abc import Iterator
@@ -72,9 +73,9 @@ class RecoveredContainer(Container):
         stamps = [m[0] for msgs in self._messages.values() for m in msgs]
         span = (max(stamps) - min(stamps)) / 1e9
         self.notes.append(
-            f"{self.path}: {what}: the recording was cut off; read {sum(count.values())} "
-            f"messages ({span:.1f} s) from the front of the file, and whatever came after the "
-            "cut is missing"
+            f"{self.path}: {what}: the recording was cut off (or damaged); read "
+            f"{sum(count.values())} messages ({span:.1f} s) from the front of the file, and "
+            "whatever came after the cut is missing"
         )
         return self
 
@@ -171,20 +172,27 @@ def recover_ros1(path: Path, why: str) -> RecoveredContainer:
                 sec, nsec = struct.unpack("<II", header["time"])
                 out._add_message(struct.unpack("<I", header["conn"])[0], sec * 10**9 + nsec, data)
 
-    for header, data in _records(buf, len(ROS1_MAGIC)):
-        op = header.get("op", b"\0")[0]
-        if op == _OP_CHUNK:
-            try:
-                inner = _decompress(header.get("compression", b"none"), data)
-            except Exception:  # a damaged chunk: what follows it may still read
-                continue
-            take(_records(inner))
-        elif op in (_OP_CONN, _OP_MSG):  # unchunked bags
-            take(iter([(header, data)]))
-    # the chunk the cut fell inside: its whole records before the cut still read
-    tail = _cut_chunk(buf)
-    if tail is not None:
-        take(_records(tail))
+    def take_safely(records: Iterator[tuple[dict[str, bytes], bytes]]) -> None:
+        with contextlib.suppress(Exception):  # a damaged record ends its chunk, not the scan
+            take(records)
+
+    try:
+        for header, data in _records(buf, len(ROS1_MAGIC)):
+            op = header.get("op", b"\0")[0]
+            if op == _OP_CHUNK:
+                try:
+                    inner = _decompress(header.get("compression", b"none"), data)
+                except Exception:  # a damaged chunk: what follows it may still read
+                    continue
+                take_safely(_records(inner))
+            elif op in (_OP_CONN, _OP_MSG):  # unchunked bags
+                take_safely(iter([(header, data)]))
+    except Exception:  # a damaged record between chunks: keep what came before it
+        pass
+    else:  # the chunk the cut fell inside: its whole records before the cut still read
+        tail = _cut_chunk(buf)
+        if tail is not None:
+            take_safely(_records(tail))
     return out._finish(why)
 
 
