@@ -368,11 +368,16 @@ def test_a_folder_stands_for_the_logs_under_it(
     assert "no log in this folder" in err
 
 
-@pytest.mark.parametrize("jobs", ["1", "2"])
+@pytest.mark.parametrize(
+    ("jobs", "how"),
+    [("1", "sigterm"), ("2", "sigterm"), ("2", "ctrl-c to the whole group")],
+)
 def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
-    jobs: str, tmp_path: Path
+    jobs: str, how: str, tmp_path: Path
 ) -> None:
-    # a scheduler's time limit: SIGTERM after the first log is done, while others run
+    # a scheduler's time limit: SIGTERM to the run after the first log is done, while others
+    # run; or Ctrl-C in a terminal, which reaches the run and each of its workers
+    import os
     import signal
     import subprocess
     import sys
@@ -383,19 +388,24 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
         [sys.executable, "-m", "audit", *logs, "--out", str(out), "--jobs", jobs],
         stderr=subprocess.PIPE,
         text=True,
+        start_new_session=True,  # its own process group, as a shell job has
     )
     assert proc.stderr is not None
     seen = []
     for line in proc.stderr:
         seen.append(line)
         if "finding(s) in" in line:
-            proc.send_signal(signal.SIGTERM)
+            if how == "sigterm":
+                proc.send_signal(signal.SIGTERM)
+            else:
+                os.killpg(proc.pid, signal.SIGINT)
             break
     rest = proc.stderr.read()
-    assert proc.wait(timeout=60) == 143, "".join(seen) + rest
-    assert "Traceback" not in rest and rest.strip().endswith("audit: stopped by SIGTERM")
+    code, reason = (143, "stopped by SIGTERM") if how == "sigterm" else (130, "interrupted")
+    assert proc.wait(timeout=60) == code, "".join(seen) + rest
+    assert "Traceback" not in rest and rest.strip().endswith(f"audit: {reason}")
     run = json.loads((out / "run-summary.json").read_text())
-    assert run["exit_code"] == 143 and run["error"] == "stopped by SIGTERM"
+    assert run["exit_code"] == code and run["error"] == reason
     statuses = [b["status"] for b in run["bags"]]
     assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
     # on disk: exactly the folders of the logs listed as done, each whole; no temp folder
