@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    from audit import __version__
+
+    parser.add_argument("--version", action="version", version=f"commonsense-audit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (help_text, setup, handler) in COMMANDS.items():
         p = sub.add_parser(
@@ -75,11 +78,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_TOP_LEVEL = ("-h", "--help", "--version")  # options of `audit` itself, not of `audit run`
+
+
 def main(argv: list[str] | None = None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     # `audit LOG ...` is short for `audit run LOG ...`
-    if args_list and args_list[0] not in COMMANDS and args_list[0] not in ("-h", "--help"):
+    if args_list and args_list[0] not in COMMANDS and args_list[0] not in _TOP_LEVEL:
         args_list.insert(0, "run")
     if not args_list:
         parser.print_help()

@@ -437,3 +437,12 @@ def test_a_forked_reasoning_worker_ends_quietly_on_sigterm() -> None:
     proc.terminate()
     proc.join(10)
     assert proc.exitcode == 143
+
+
+def test_version(capsys: pytest.CaptureFixture[str]) -> None:
+    from audit import __version__
+
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.strip() == f"commonsense-audit {__version__}"
