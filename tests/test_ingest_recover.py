@@ -84,3 +84,18 @@ def test_a_damaged_record_ends_the_scan_not_the_log(tmp_path: Path) -> None:
     path.write_bytes(bytes(data))
     t = read_log(path, DEFAULT_TOPICS)
     assert t.n_frames > 0 and [w for w in t.warnings if "cut off (or damaged)" in w]
+
+
+@pytest.mark.parametrize("form", ["rosbag2-mcap", "mcap"])
+def test_the_cut_inside_an_mcap_chunk_still_yields_its_front(form: str, tmp_path: Path) -> None:
+    # a small recording is one (zstd) chunk: a cut inside it must not lose everything; in a
+    # rosbag2 folder the data file is read bare, and recovered the same way
+    from bagfactory import BagSpec, write_bag
+
+    path = write_bag(tmp_path / "r2", BagSpec(frames=300), form)
+    data_file = next(path.glob("*.mcap")) if path.is_dir() else path
+    data = data_file.read_bytes()
+    data_file.write_bytes(data[: int(len(data) * 0.6)])
+    t = read_log(path, DEFAULT_TOPICS)
+    assert 100 < t.n_frames < 300
+    assert [w for w in t.warnings if "cut off" in w]

@@ -196,7 +196,7 @@ class Rosbag2Folder(Container):
     def __init__(self, path: Path) -> None:
         super().__init__(path, ros1=False)
         self._files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
-        self._bare: list[_ReaderContainer] | None = None
+        self._bare: list[Container] | None = None
         try:
             self._folder: _ReaderContainer | None = _ReaderContainer(
                 path, _open_reader(path, ros1=False), ros1=False
@@ -207,11 +207,12 @@ class Rosbag2Folder(Container):
             self._folder = None
             self.notes.append(f"{path}: folder unreadable ({err}); read its data files instead")
 
-    def _bare_containers(self) -> list[_ReaderContainer]:
+    def _bare_containers(self) -> list[Container]:
+        """The data files, each opened like a bare file (a cut-off one is recovered)."""
         if self._bare is None:
-            self._bare = [
-                _ReaderContainer(f, _open_reader(f, ros1=False), ros1=False) for f in self._files
-            ]
+            self._bare = [open_container(f) for f in self._files]
+            for bare in self._bare:
+                self.notes.extend(bare.notes)
         return self._bare
 
     def connections(self) -> list[Connection]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import bz2
 import contextlib
 import heapq
+import io
 import struct
 from collections.abc import Iterator
 from pathlib import Path
@@ -241,26 +242,74 @@ def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
 
 
 def recover_mcap(path: Path, why: str) -> RecoveredContainer:
-    """Read an MCAP file record by record from the front (no summary or footer needed)."""
+    """Read an MCAP file record by record from the front (no summary or footer needed), then
+    the front of the chunk the cut fell inside."""
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
 
     out = RecoveredContainer(path, ros1=False)
     schemas: dict[int, Any] = {}
-    with path.open("rb") as f:
-        try:
-            for record in StreamReader(f, skip_magic=False).records:
+    seen: set[int] = set()
+
+    def take(source: Any, skip_magic: bool) -> None:
+        with contextlib.suppress(Exception):  # the cut: a record that ends early, no footer
+            for record in StreamReader(source, skip_magic=skip_magic).records:
                 if isinstance(record, Schema):
                     schemas[record.id] = record
-                elif isinstance(record, Channel):
+                elif isinstance(record, Channel) and record.id not in seen:
                     conn = _mcap_connection(record, schemas.get(record.schema_id), out)
                     if conn is not None:
+                        seen.add(record.id)
                         out._conns.append(conn)
                 elif isinstance(record, Message):
                     out._add_message(record.channel_id, record.log_time, bytes(record.data))
-        except Exception:  # the cut: a record or chunk that ends early, or the missing footer
-            pass
+
+    with path.open("rb") as f:
+        take(f, skip_magic=False)
+    tail = _mcap_cut_chunk(path.read_bytes())
+    if tail:
+        take(io.BytesIO(tail), skip_magic=True)
     return out._finish(why)
+
+
+_MCAP_MAGIC_LEN = 8
+_MCAP_OP_CHUNK = 0x06
+
+
+def _mcap_cut_chunk(buf: bytes) -> bytes | None:
+    """The records of the chunk record that the cut fell inside, as far as they decompress
+    (MCAP: opcode u8, length u64, then the chunk's times, sizes, compression and records)."""
+    pos = _MCAP_MAGIC_LEN
+    while pos + 9 <= len(buf):
+        op = buf[pos]
+        (length,) = struct.unpack_from("<Q", buf, pos + 1)
+        start = pos + 9
+        if start + length <= len(buf):
+            pos = start + length
+            continue
+        if op != _MCAP_OP_CHUNK or start + 32 > len(buf):
+            return None
+        (name_len,) = struct.unpack_from("<I", buf, start + 28)
+        name_end = start + 32 + name_len
+        if name_end + 8 > len(buf):
+            return None
+        compression = buf[start + 32 : name_end]
+        data = buf[name_end + 8 :]
+        try:
+            if compression == b"":
+                return data
+            if compression == b"zstd":
+                import zstandard  # the mcap reader's own dependency for zstd chunks
+
+                return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+            if compression == b"lz4":
+                import lz4.frame
+
+                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+        except Exception:
+            return None
+        return None
+    return None
 
 
 def _mcap_connection(channel: Any, schema: Any, owner: object) -> Connection | None:
