@@ -231,9 +231,11 @@ class _Progress:
             inputs = result.report.summary.get("inputs", {})
             audited = inputs.get("claim_sources")
             nothing = "" if audited else " (no claim stream: nothing to audit)"
+            warned = len(result.report.summary.get("warnings", []))
+            said = f", {warned} warning(s) in the report" if warned else ""
             line = (
                 f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
-                f"frames{nothing} -> {self.out / result.report.bag}/report.md"
+                f"frames{nothing}{said} -> {self.out / result.report.bag}/report.md"
             )
         self.bar.write(line, file=sys.stderr)
 

@@ -65,9 +65,15 @@ def test_nothing_recoverable_keeps_the_readers_own_error(
     assert str(path) in text and "cannot open the log" in text and "\n" not in text
 
 
-def test_a_nightly_run_audits_the_cut_off_log_and_says_so(tmp_path: Path) -> None:
+def test_a_nightly_run_audits_the_cut_off_log_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bag = _cut(SAMPLES / "town_grid_100.bag", tmp_path / "crashed.bag", 0.9)
-    assert main([str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 1
+    assert main([str(bag), "--out", str(tmp_path / "out")]) == 1
+    # the log's line in the job's output points at the warning
+    assert (
+        f"{bag}: 2 finding(s) in 367 frames, 1 warning(s) in the report" in capsys.readouterr().err
+    )
     run = json.loads((tmp_path / "out" / "run-summary.json").read_text())
     entry = run["bags"][0]
     assert entry["status"] == "ok" and entry["findings"] >= 1
