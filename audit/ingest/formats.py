@@ -322,9 +322,7 @@ def _recovered(err: IngestError, recover: Callable[[], Container]) -> Container:
     recovered, the reader's own error stands."""
     try:
         return recover()
-    except IngestError:
-        raise err from None
-    except Exception:  # the recovery scan met something stranger than a cut: same
+    except Exception:  # nothing recoverable, or something stranger than a cut
         raise err from None
 
 
