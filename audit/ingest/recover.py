@@ -10,7 +10,9 @@ records of the connections first seen in them, and an MCAP file's records come i
 module scans them that way, keeps every record before the cut, and hands the messages out like
 any other container; the log's warnings say how much was read and that the tail is missing.
 
-Everything read is held in memory (the file's size at most): recovery is the exception path.
+A ROS1 bag's messages stay in the file (memory-mapped): the scan keeps an index, and reading
+a topic decompresses its chunks again, two at a time at most. An MCAP file's messages are held
+in memory (the `mcap` stream reader hands out their bytes).
 This module, `formats.py`, `read.py` and `fastobjects.py` are the only readers of log files.
 """
 
@@ -18,10 +20,12 @@ from __future__ import annotations
 
 import bz2
 import contextlib
+import functools
 import heapq
 import io
+import mmap
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -40,27 +44,55 @@ ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _OP_MSG, _OP_BAG_HEADER, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 2, 3, 4, 5, 6, 7
 
 
+Payload = bytes | tuple[int, int, int]  # the message, or (chunk, start, end) inside a chunk
+
+
 class RecoveredContainer(Container):
-    """Messages read from the front of a cut-off log, held in memory."""
+    """Messages read from the front of a cut-off log. A ROS1 bag's messages stay in the file
+    (mapped, not read) and its chunks are decompressed again when a topic is read, two at a
+    time at most; an MCAP file's messages are held in memory."""
 
     def __init__(self, path: Path, ros1: bool) -> None:
         super().__init__(path, ros1)
         self._conns: list[Connection] = []
-        self._messages: dict[int, list[tuple[int, bytes]]] = {}  # connection id -> (ns, raw)
+        self._messages: dict[int, list[tuple[int, Payload]]] = {}  # connection id -> messages
+        self._chunks: list[Callable[[], bytes]] = []  # how to get each chunk's records again
+        self._cache: dict[int, bytes] = {}
+        self._closers: list[Callable[[], None]] = []
 
     def connections(self) -> list[Connection]:
         return self._conns
 
     def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
         streams = [
-            ((ns, i, c, raw) for ns, raw in self._messages.get(c.id, ()))
+            ((ns, i, c, payload) for ns, payload in self._messages.get(c.id, ()))
             for i, c in enumerate(conns)
         ]
-        for ns, _i, conn, raw in heapq.merge(*streams, key=lambda m: (m[0], m[1])):
-            yield conn, ns, raw
+        for ns, _i, conn, payload in heapq.merge(*streams, key=lambda m: (m[0], m[1])):
+            yield conn, ns, self._resolve(payload)
 
-    def _add_message(self, conn_id: int, ns: int, raw: bytes) -> None:
-        self._messages.setdefault(conn_id, []).append((ns, raw))
+    def close(self) -> None:
+        self._cache.clear()
+        for close in reversed(self._closers):
+            with contextlib.suppress(Exception):
+                close()
+        self._closers.clear()
+
+    def _resolve(self, payload: Payload) -> bytes:
+        if isinstance(payload, bytes):
+            return payload
+        idx, start, end = payload
+        return self._chunk(idx)[start:end]
+
+    def _chunk(self, idx: int) -> bytes:
+        if idx not in self._cache:
+            if len(self._cache) >= 2:  # messages come in time order, and so do chunks
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[idx] = self._chunks[idx]()
+        return self._cache[idx]
+
+    def _add_message(self, conn_id: int, ns: int, payload: Payload) -> None:
+        self._messages.setdefault(conn_id, []).append((ns, payload))
 
     def _finish(self, what: str) -> RecoveredContainer:
         """Counts, time order, and the note that says what was recovered; or an error line."""
@@ -99,8 +131,9 @@ def _fields(buf: bytes) -> dict[str, bytes]:
     return out
 
 
-def _records(buf: bytes, pos: int = 0) -> Iterator[tuple[dict[str, bytes], bytes]]:
-    """(header fields, data) of each whole record from `pos`; stops at the first cut one."""
+def _records_at(buf: Any, pos: int = 0) -> Iterator[tuple[dict[str, bytes], int, int]]:
+    """(header fields, data start, data end) of each whole record from `pos`; stops at the
+    first cut one. `buf`: bytes or a memory map."""
     while pos + 4 <= len(buf):
         (hlen,) = struct.unpack_from("<I", buf, pos)
         if pos + 4 + hlen + 4 > len(buf):
@@ -110,7 +143,7 @@ def _records(buf: bytes, pos: int = 0) -> Iterator[tuple[dict[str, bytes], bytes
         start = pos + 8 + hlen
         if start + dlen > len(buf):
             return
-        yield _fields(header), buf[start : start + dlen]
+        yield _fields(header), start, start + dlen
         pos = start + dlen
 
 
@@ -134,72 +167,110 @@ def _decompress(compression: bytes, data: bytes) -> bytes:
 
 def recover_ros1(path: Path, why: str) -> RecoveredContainer:
     """Scan a ROS1 bag whose index is missing or damaged from its first chunk on."""
-    buf = path.read_bytes()
-    if not buf.startswith(ROS1_MAGIC):
-        raise IngestError(f"{path}: {why}, and it is not a ROS1 bag (no #ROSBAG V2.0 line)")
     out = RecoveredContainer(path, ros1=True)
+    fh = path.open("rb")
+    out._closers.append(fh.close)
+    try:
+        buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError) as err:  # an empty file cannot be mapped
+        out.close()
+        raise IngestError(f"{path}: {why}, and it cannot be mapped ({err})") from err
+    out._closers.append(buf.close)
+    try:
+        return _scan_ros1(out, buf, why)
+    except BaseException:
+        out.close()
+        raise
+
+
+def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredContainer:
+    if buf[: len(ROS1_MAGIC)] != ROS1_MAGIC:
+        raise IngestError(f"{out.path}: {why}, and it is not a ROS1 bag (no #ROSBAG V2.0 line)")
     seen: set[int] = set()
 
-    def take(records: Iterator[tuple[dict[str, bytes], bytes]]) -> None:
-        for header, data in records:
-            op = header.get("op", b"\0")[0]
-            if op == _OP_CONN:
-                cid = struct.unpack("<I", header["conn"])[0]
-                if cid in seen:
-                    continue
-                seen.add(cid)
-                info = _fields(data)
-                topic = header.get("topic", info.get("topic", b"")).decode()
-                latching = info.get("latching")
-                out._conns.append(
-                    Connection(
-                        id=cid,
-                        topic=topic,
-                        msgtype=_ros1_type(info["type"].decode()),
-                        msgdef=MessageDefinition(
-                            MessageDefinitionFormat.MSG,
-                            info.get("message_definition", b"").decode(),
-                        ),
-                        digest=info.get("md5sum", b"").decode(),
-                        msgcount=0,
-                        ext=ConnectionExtRosbag1(
-                            callerid=info["callerid"].decode() if "callerid" in info else None,
-                            latching=int(latching.decode()) if latching else None,
-                        ),
-                        owner=out,
-                    )
-                )
-            elif op == _OP_MSG:
-                sec, nsec = struct.unpack("<II", header["time"])
-                out._add_message(struct.unpack("<I", header["conn"])[0], sec * 10**9 + nsec, data)
+    def connection(header: dict[str, bytes], data: bytes) -> None:
+        cid = struct.unpack("<I", header["conn"])[0]
+        if cid in seen:
+            return
+        seen.add(cid)
+        info = _fields(data)
+        latching = info.get("latching")
+        out._conns.append(
+            Connection(
+                id=cid,
+                topic=header.get("topic", info.get("topic", b"")).decode(),
+                msgtype=_ros1_type(info["type"].decode()),
+                msgdef=MessageDefinition(
+                    MessageDefinitionFormat.MSG, info.get("message_definition", b"").decode()
+                ),
+                digest=info.get("md5sum", b"").decode(),
+                msgcount=0,
+                ext=ConnectionExtRosbag1(
+                    callerid=info["callerid"].decode() if "callerid" in info else None,
+                    latching=int(latching.decode()) if latching else None,
+                ),
+                owner=out,
+            )
+        )
 
-    def take_safely(records: Iterator[tuple[dict[str, bytes], bytes]]) -> None:
+    def stamp(header: dict[str, bytes]) -> tuple[int, int]:
+        sec, nsec = struct.unpack("<II", header["time"])
+        return struct.unpack("<I", header["conn"])[0], sec * 10**9 + nsec
+
+    def chunk(load: Callable[[], bytes]) -> None:
+        """Index the records of one chunk; its messages stay where they are."""
+        idx = len(out._chunks)
+        out._chunks.append(load)
         with contextlib.suppress(Exception):  # a damaged record ends its chunk, not the scan
-            take(records)
+            inner = out._chunk(idx)
+            for header, start, end in _records_at(inner):
+                op = header.get("op", b"\0")[0]
+                if op == _OP_CONN:
+                    connection(header, inner[start:end])
+                elif op == _OP_MSG:
+                    conn_id, ns = stamp(header)
+                    out._add_message(conn_id, ns, (idx, start, end))
 
     try:
-        for header, data in _records(buf, len(ROS1_MAGIC)):
+        for header, start, end in _records_at(buf, len(ROS1_MAGIC)):
             op = header.get("op", b"\0")[0]
             if op == _OP_CHUNK:
-                try:
-                    inner = _decompress(header.get("compression", b"none"), data)
-                except Exception:  # a damaged chunk: what follows it may still read
-                    continue
-                take_safely(_records(inner))
-            elif op in (_OP_CONN, _OP_MSG):  # unchunked bags
-                take_safely(iter([(header, data)]))
+                compression = header.get("compression", b"none")
+                if compression not in _COMPRESSIONS:
+                    continue  # a damaged chunk header: what follows it may still read
+                chunk(functools.partial(_load_chunk, buf, compression, start, end))
+            elif op == _OP_CONN:  # unchunked bags
+                with contextlib.suppress(Exception):
+                    connection(header, buf[start:end])
+            elif op == _OP_MSG:
+                with contextlib.suppress(Exception):
+                    conn_id, ns = stamp(header)
+                    out._add_message(conn_id, ns, buf[start:end])
     except Exception:  # a damaged record between chunks: keep what came before it
         pass
     else:  # the chunk the cut fell inside: its whole records before the cut still read
         tail = _cut_chunk(buf)
         if tail is not None:
-            take_safely(_records(tail))
+            compression, start = tail
+            chunk(functools.partial(_load_cut_chunk, buf, compression, start))
+    out._cache.clear()
     return out._finish(why)
 
 
-def _cut_chunk(buf: bytes) -> bytes | None:
-    """The records of the chunk that the cut fell inside, as far as they decompress."""
-    pos, last = len(ROS1_MAGIC), None
+_COMPRESSIONS = (b"none", b"bz2", b"lz4")
+
+
+def _load_chunk(buf: Any, compression: bytes, start: int, end: int) -> bytes:
+    return _decompress(compression, buf[start:end])
+
+
+def _load_cut_chunk(buf: Any, compression: bytes, start: int) -> bytes:
+    return _decompress_front(compression, buf[start:]) or b""
+
+
+def _cut_chunk(buf: Any) -> tuple[bytes, int] | None:
+    """(compression, data start) of the chunk that the cut fell inside."""
+    pos = len(ROS1_MAGIC)
     while pos + 4 <= len(buf):
         (hlen,) = struct.unpack_from("<I", buf, pos)
         if pos + 8 + hlen > len(buf):
@@ -211,15 +282,11 @@ def _cut_chunk(buf: bytes) -> bytes | None:
         (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
         start = pos + 8 + hlen
         if start + dlen > len(buf):
-            last = header, buf[start:]
-            break
+            if header.get("op", b"\0")[0] != _OP_CHUNK:
+                return None
+            return header.get("compression", b"none"), start
         pos = start + dlen
-    if last is None:
-        return None
-    header, data = last
-    if header.get("op", b"\0")[0] != _OP_CHUNK:
-        return None
-    return _decompress_front(header.get("compression", b"none"), data)
+    return None
 
 
 def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
