@@ -410,6 +410,7 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
     assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
     # on disk: exactly the folders of the logs listed as done, each whole; no temp folder
     listed = {Path(b["output"]).name for b in run["bags"] if b["status"] == "ok"}
+    assert f"The run stopped: {reason}." in (out / "index.md").read_text()
     on_disk = {p.name for p in out.iterdir()} - {"run-summary.json", "index.md"}
     assert on_disk == listed
     assert all((out / name / "report.md").is_file() for name in listed)
