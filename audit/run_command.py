@@ -326,7 +326,7 @@ def _write_stopped_summary(
         else {"input": str(p), "status": "not audited", "error": error}
         for p in logs
     ]
-    summary = _run_summary(logs, cfg, entries, stopped=True)
+    summary = _run_summary(logs, cfg, entries)
     summary.update(exit_code=exit_code, error=error)
     _write_run_summary(out, summary)
 
@@ -362,12 +362,12 @@ def _bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
 
 
 def _run_summary(
-    logs: Sequence[Path], cfg: AuditConfig, bags: list[dict[str, Any]], *, stopped: bool = False
+    logs: Sequence[Path], cfg: AuditConfig, bags: list[dict[str, Any]]
 ) -> dict[str, Any]:
-    """run-summary.json from the per-log entries; a stopped run exits 2 whatever they say."""
+    """run-summary.json from the per-log entries (a stopped run sets its own exit code)."""
     failed = sum(b["status"] != "ok" for b in bags)
     with_findings = sum(b.get("findings_at_or_above_threshold", 0) > 0 for b in bags)
-    code = 2 if stopped or failed else (1 if with_findings else 0)
+    code = 2 if failed else (1 if with_findings else 0)
     return {
         "exit_code": code,
         "logs": len(logs),
