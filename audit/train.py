@@ -354,18 +354,18 @@ def _temporal_calibration(
             continue
         tables = _read(Path(path), topics)
         assert tables.camera is not None  # light_dataset checked it
+        block_of = np.arange(tables.n_frames) // BLOCK_FRAMES
+        held = np.isin(block_of, mine)
         prob = np.full(tables.n_frames, np.nan)
         for frames, images in tables.camera.iter_batches(256):
-            keep = np.isin(frames // BLOCK_FRAMES, mine)
+            keep = held[frames]
             if keep.any():
                 prob[frames[keep]] = model.predict(images[keep], batch=train.batch).prob_red
-        light = tables.governing["light_id"].to_numpy()
-        # a window stops at its block's edge: the neighbouring block may be a training one
-        block_of = np.arange(tables.n_frames) // BLOCK_FRAMES
-        for block in mine:
-            inside = block_of == block
-            spread = temporal_spread(np.where(inside, prob, np.nan), np.where(inside, light, 0))
-            values.append(spread[inside & (light != 0)])
+        # one id per (block, light): a window stops where the light changes and at its block's
+        # edge (the neighbouring block may be a training one)
+        light = tables.governing["light_id"].to_numpy().astype(np.int64)
+        ids = np.where(held & (light != 0), block_of * 1_000_000 + light, 0)
+        values.append(temporal_spread(prob, ids)[ids != 0])
     if not values or not np.isfinite(np.concatenate(values)).any():
         return None
     return percentiles(np.concatenate(values))
