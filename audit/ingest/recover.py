@@ -132,18 +132,17 @@ def _fields(buf: bytes) -> dict[str, bytes]:
 
 
 def _records_at(buf: Any, pos: int = 0) -> Iterator[tuple[dict[str, bytes], int, int]]:
-    """(header fields, data start, data end) of each whole record from `pos`; stops at the
-    first cut one. `buf`: bytes or a memory map."""
+    """(header fields, data start, data end) of each record from `pos`. The last one may be
+    cut (end past the buffer); one whose header is cut ends the walk. `buf`: bytes or a
+    memory map."""
     while pos + 4 <= len(buf):
         (hlen,) = struct.unpack_from("<I", buf, pos)
-        if pos + 4 + hlen + 4 > len(buf):
+        if pos + 8 + hlen > len(buf):
             return
-        header = buf[pos + 4 : pos + 4 + hlen]
+        header = _fields(buf[pos + 4 : pos + 4 + hlen])
         (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
         start = pos + 8 + hlen
-        if start + dlen > len(buf):
-            return
-        yield _fields(header), start, start + dlen
+        yield header, start, start + dlen
         pos = start + dlen
 
 
@@ -224,6 +223,8 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredCo
         with contextlib.suppress(Exception):  # a damaged record ends its chunk, not the scan
             inner = out._chunk(idx)
             for header, start, end in _records_at(inner):
+                if end > len(inner):
+                    break  # the cut
                 op = header.get("op", b"\0")[0]
                 if op == _OP_CONN:
                     connection(header, inner[start:end])
@@ -238,7 +239,12 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredCo
                 compression = header.get("compression", b"none")
                 if compression not in _COMPRESSIONS:
                     continue  # a damaged chunk header: what follows it may still read
-                chunk(functools.partial(_load_chunk, buf, compression, start, end))
+                if end > len(buf):  # the chunk the cut fell inside: its whole records read
+                    chunk(functools.partial(_load_cut_chunk, buf, compression, start))
+                else:
+                    chunk(functools.partial(_load_chunk, buf, compression, start, end))
+            elif end > len(buf):
+                break  # the cut
             elif op == _OP_CONN:  # unchunked bags
                 with contextlib.suppress(Exception):
                     connection(header, buf[start:end])
@@ -248,11 +254,6 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredCo
                     out._add_message(conn_id, ns, buf[start:end])
     except Exception:  # a damaged record between chunks: keep what came before it
         pass
-    else:  # the chunk the cut fell inside: its whole records before the cut still read
-        tail = _cut_chunk(buf)
-        if tail is not None:
-            compression, start = tail
-            chunk(functools.partial(_load_cut_chunk, buf, compression, start))
     out._cache.clear()
     return out._finish(why)
 
@@ -266,27 +267,6 @@ def _load_chunk(buf: Any, compression: bytes, start: int, end: int) -> bytes:
 
 def _load_cut_chunk(buf: Any, compression: bytes, start: int) -> bytes:
     return _decompress_front(compression, buf[start:]) or b""
-
-
-def _cut_chunk(buf: Any) -> tuple[bytes, int] | None:
-    """(compression, data start) of the chunk that the cut fell inside."""
-    pos = len(ROS1_MAGIC)
-    while pos + 4 <= len(buf):
-        (hlen,) = struct.unpack_from("<I", buf, pos)
-        if pos + 8 + hlen > len(buf):
-            return None
-        try:
-            header = _fields(buf[pos + 4 : pos + 4 + hlen])
-        except ValueError:
-            return None
-        (dlen,) = struct.unpack_from("<I", buf, pos + 4 + hlen)
-        start = pos + 8 + hlen
-        if start + dlen > len(buf):
-            if header.get("op", b"\0")[0] != _OP_CHUNK:
-                return None
-            return header.get("compression", b"none"), start
-        pos = start + dlen
-    return None
 
 
 def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
@@ -333,7 +313,8 @@ def recover_mcap(path: Path, why: str) -> RecoveredContainer:
 
     with path.open("rb") as f:
         take(f, skip_magic=False)
-    tail = _mcap_cut_chunk(path.read_bytes())
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+            tail = _mcap_cut_chunk(buf)
     if tail:
         take(io.BytesIO(tail), skip_magic=True)
     return out._finish(why)
@@ -343,7 +324,7 @@ _MCAP_MAGIC_LEN = 8
 _MCAP_OP_CHUNK = 0x06
 
 
-def _mcap_cut_chunk(buf: bytes) -> bytes | None:
+def _mcap_cut_chunk(buf: Any) -> bytes | None:
     """The records of the chunk record that the cut fell inside, as far as they decompress
     (MCAP: opcode u8, length u64, then the chunk's times, sizes, compression and records)."""
     pos = _MCAP_MAGIC_LEN
@@ -360,8 +341,8 @@ def _mcap_cut_chunk(buf: bytes) -> bytes | None:
         name_end = start + 32 + name_len
         if name_end + 8 > len(buf):
             return None
-        compression = buf[start + 32 : name_end]
-        data = buf[name_end + 8 :]
+        compression = bytes(buf[start + 32 : name_end])
+        data = bytes(buf[name_end + 8 :])
         try:
             if compression == b"":
                 return data
