@@ -16,8 +16,9 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
     bags: Sequence[Mapping[str, Any]] = summary.get("bags", [])
     failed = [b for b in bags if b.get("status") != "ok"]
     lines = ["# Audit run", ""]
+    n = summary.get("logs", len(bags))
     lines.append(
-        f"{summary.get('logs', len(bags))} logs: {len(bags) - len(failed)} audited, "
+        f"{n} log{'' if n == 1 else 's'}: {len(bags) - len(failed)} audited, "
         f"{summary.get('logs_with_findings', 0)} with findings at or above "
         f"{summary.get('min_severity', 'warning')}, {len(failed)} not audited. "
         f"Exit code {summary.get('exit_code', '')}."
