@@ -89,7 +89,8 @@ def calibrated_threshold(config: ModelConfig, kind: str, quantile: float) -> flo
     table = config.metrics.get(CALIBRATION_KEY)
     if not isinstance(table, dict) or not isinstance(table.get(kind), list):
         raise ModelError(
-            f"model {config.name}: its config has no uncertainty calibration; retrain it with "
+            f"model {config.name}: its config has no uncertainty calibration for {kind}; "
+            "retrain it with "
             "`audit train` or use a dynamic or numeric threshold"
         )
     values = np.asarray(table[kind], dtype=np.float64)
