@@ -69,3 +69,21 @@ def test_missing_libsumo_message(monkeypatch: pytest.MonkeyPatch, tmp_path: Path
     with pytest.raises(SimulationError, match=r"pip install 'commonsense-audit\[sim\]'"):
         simulate(SimConfig(out=tmp_path / "x.bag", duration_s=2.0))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_blocked_ego_start_tries_the_next_route(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Spider, 150 vehicles, seed 36: the best route's first edge is full at insertion time.
+    With one candidate the run fails with a line that says what to change; by default the
+    next candidate route is tried and the log is written."""
+    import audit.sim.world as world
+
+    cfg = SimConfig(out=tmp_path / "x.bag", network="spider", vehicles=150, duration_s=2.0, seed=36)
+    monkeypatch.setattr(world, "EGO_INSERT_TRIES", 1)
+    with pytest.raises(SimulationError, match=r"seed 36: .*--vehicles or another --seed"):
+        simulate(cfg)
+    assert not cfg.out.exists()
+    monkeypatch.undo()
+    simulate(cfg)
+    assert cfg.out.exists()

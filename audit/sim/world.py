@@ -21,6 +21,7 @@ from audit.errors import SimulationError
 from audit.sim.config import ObstacleKind, Scenario, SimConfig
 
 START_NS = 1_700_000_000 * 10**9  # fixed log epoch: no wall clock in the data
+EGO_INSERT_TRIES = 5  # candidate routes tried when the ego cannot be inserted
 EGO_ID = 1  # vehicle_info id; the ego is not in the object lists
 FIRST_OBJECT_ID = 1000
 
@@ -373,14 +374,16 @@ class _World:
             return []
         return found + self._route(edge, 400.0)[1:]
 
-    def pick_ego_route(self) -> list[str]:
-        """The candidate route crossing the most signalised approaches within reach."""
+    def ego_routes(self) -> list[list[str]]:
+        """Candidate ego routes, best first: the one crossing the most signalised approaches
+        within reach, then the others drawn (distinct starts), for when the best one's first
+        edge is too full to insert the ego. The draws are the same whatever is used."""
         if self.obstacle is not None:
-            return self._obstacle_ego_route()
+            return [self._obstacle_ego_route()]
         controlled = {g.edge_id for g in self.lights}
         reach_m = self.cfg.duration_s * 11.0
-        best: tuple[int, float, list[str]] = (-1, 0.0, [])
-        for _ in range(40):
+        drawn: list[tuple[tuple[int, float], int, list[str]]] = []
+        for i in range(40):
             start = self.edges[int(self.rng.integers(len(self.edges)))]
             route = self._route(start, reach_m + 200.0)
             score, run = 0, 0.0
@@ -389,10 +392,15 @@ class _World:
                     break
                 score += e in controlled
                 run += self.edge_len[e]
-            key = (score, -abs(run - reach_m))
-            if key > best[:2]:
-                best = (score, key[1], route)
-        return best[2]
+            drawn.append(((score, -abs(run - reach_m)), i, route))
+        # the best key first, the earliest drawn among equals; one route per first edge (the
+        # edge that was too full is the reason to try another)
+        drawn.sort(key=lambda d: (-d[0][0], -d[0][1], d[1]))
+        out: list[list[str]] = []
+        for _, _, route in drawn:
+            if route[0] not in {r[0] for r in out}:
+                out.append(route)
+        return out
 
     def _obstacle_ego_route(self) -> list[str]:
         assert self.obstacle is not None
@@ -444,15 +452,16 @@ class _World:
         best = sorted(str(e) for e in pool if self.edge_len[e] >= longest - 1.0)
         return best[int(self.rng.integers(len(best)))]
 
-    def add_ego(self, route: list[str]) -> None:
-        self.ts.route.add("r_ego", route)
+    def add_ego(self, route: list[str], attempt: int = 0) -> None:
+        route_id = "r_ego" if attempt == 0 else f"r_ego_{attempt}"
+        self.ts.route.add(route_id, route)
         pos = "base"
         if self.obstacle is not None and route[0] != self.obstacle.edge_id:
             # mixed: start shortly before the light so the ego also reaches the obstacle
             pos = f"{max(0.0, self.edge_len[route[0]] - 80.0):.1f}"
         self.ts.vehicle.add(
             "ego",
-            "r_ego",
+            route_id,
             typeID="ego",
             depart="now",
             departPos=pos,
@@ -541,18 +550,32 @@ class _World:
                 self.lane_changes.append((frame, vid, prev[1], lane))
             self._last_lane[vid] = (ob.edge_id, lane)
 
+    def _insert_ego(self) -> None:
+        """Insert the ego on the best candidate route; where its first edge stays too full for
+        5 s (dense traffic), withdraw it and try the next candidate."""
+        v = self.ts.vehicle
+        routes = self.ego_routes()[:EGO_INSERT_TRIES]
+        for attempt, route in enumerate(routes):
+            self.add_ego(route, attempt)
+            for _ in range(50):  # wait for the ego to be inserted
+                self.ts.simulationStep()
+                if "ego" in v.getIDList():
+                    return
+            v.remove("ego")  # still waiting to depart: withdraw it
+        cfg = self.cfg
+        n = len(routes)
+        where = "its candidate route" if n == 1 else f"any of {n} candidate routes"
+        raise SimulationError(
+            f"network {cfg.network!r}, seed {cfg.seed}: the ego vehicle could not be inserted "
+            f"on {where} (traffic blocks the first edge); use fewer --vehicles or another --seed"
+        )
+
     def record(self) -> list[Frame]:
         v = self.ts.vehicle
         step = self.cfg.step_s
         for _ in range(round(self.cfg.warmup_s / step)):
             self.ts.simulationStep()
-        self.add_ego(self.pick_ego_route())
-        for _ in range(50):  # wait for the ego to be inserted
-            self.ts.simulationStep()
-            if "ego" in v.getIDList():
-                break
-        else:
-            raise SimulationError(f"{self.net}: the ego vehicle could not be inserted")
+        self._insert_ego()
         frames: list[Frame] = []
         n = self.cfg.n_frames
         range2 = self.cfg.object_range_m**2
