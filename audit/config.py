@@ -100,6 +100,10 @@ class InvokeConfig:
     spread_s: float = 0.0  # an uncertain frame also invokes the frames this close to it
     # "aleatoric" | "epistemic" | "distance" (feature density) | "temporal" (answer's spread)
     uncertainty: str = "aleatoric"
+    # "all" | "not_red": only the frames where the light model claims "not red" (the rules
+    # then look for a red it missed; a red claim is never checked). The model's errors under
+    # camera noise are misses, as in the paper's Table 3 (docs/evaluation.md)
+    claims: str = "all"
 
 
 @dataclass(frozen=True)
@@ -152,10 +156,12 @@ _SECTIONS: dict[str, type] = {
 }
 INVOKE_MODES = ("always", "uncertainty")
 UNCERTAINTY_KINDS = ("aleatoric", "epistemic", "distance", "temporal")
+INVOKE_CLAIMS = ("all", "not_red")
 _CHOICES = {
     ("invoke", "mode"): INVOKE_MODES,
     ("invoke", "threshold"): ("dynamic", "static", "calibrated"),
     ("invoke", "uncertainty"): UNCERTAINTY_KINDS,
+    ("invoke", "claims"): INVOKE_CLAIMS,
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
 }

@@ -201,6 +201,7 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
                 float(threshold) if threshold is not None and np.isfinite(threshold) else None
             ),
             "spread_s": cfg.invoke.spread_s,
+            "claims": cfg.invoke.claims,
         }
     report = BagReport(
         bag=tables.bag,
@@ -392,6 +393,16 @@ def uncertainty_threshold(
     return float(cfg.invoke.dynamic_fraction * valid.mean()) if valid.size else np.inf
 
 
+def _claims_not_red(tables: LogTables) -> np.ndarray:
+    """Per frame: the offline light model claims a light that is not red."""
+    out = np.zeros(tables.n_frames, dtype=bool)
+    rows = tables.light_claims.get(OFFLINE_LIGHT_SOURCE)
+    if rows is not None:
+        rows = rows[rows["has_light"] & (rows["state"] != LightState.RED.value)]
+        out[rows["frame"].to_numpy(np.int64)] = True
+    return out
+
+
 def _frames_to_reason(
     tables: LogTables,
     cfg: AuditConfig,
@@ -409,6 +420,8 @@ def _frames_to_reason(
         threshold = uncertainty_threshold(uncertainty, cfg)
     with np.errstate(invalid="ignore"):
         hot = uncertainty > threshold
+    if cfg.invoke.claims == "not_red":
+        hot &= _claims_not_red(tables)
     # an uncertain frame invokes the reasoning around it too: the light is hard to read on
     # this approach, and the behaviour that tells its state spans seconds, not one frame
     k = round(cfg.invoke.spread_s / frame_period_s(tables))

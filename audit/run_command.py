@@ -14,6 +14,7 @@ from typing import Any
 
 from audit.cli import command
 from audit.config import (
+    INVOKE_CLAIMS,
     INVOKE_MODES,
     UNCERTAINTY_KINDS,
     AuditConfig,
@@ -108,6 +109,13 @@ def _setup_run(p: argparse.ArgumentParser) -> None:
         "training data, or the temporal spread of the answer over neighbouring frames",
     )
     p.add_argument(
+        "--invoke-claims",
+        choices=INVOKE_CLAIMS,
+        help="which model claims --invoke uncertainty checks ([invoke] claims, default all): "
+        "'not_red' reasons only where the model says the light is not red, looking for the "
+        "reds it missed, and never checks a red claim",
+    )
+    p.add_argument(
         "--merge-gap",
         type=float,
         metavar="SECONDS",
@@ -163,6 +171,8 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
     if getattr(args, "uncertainty", None):
         invoke = dataclasses.replace(invoke, uncertainty=args.uncertainty)
+    if getattr(args, "invoke_claims", None):
+        invoke = dataclasses.replace(invoke, claims=args.invoke_claims)
     changes["invoke"] = invoke
     merge_gap = getattr(args, "merge_gap", None)
     if merge_gap is not None:

@@ -43,6 +43,12 @@ SETUPS: dict[str, str] = {
         'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.95\n'
         'uncertainty = "temporal"\n'
     ),
+    # chosen on twelve dev noise logs (docs/evaluation.md): the smallest share of frames
+    # among the setups that kept at least 95 % of the gain there
+    "temporal_not_red": (
+        'mode = "uncertainty"\nthreshold = "calibrated"\ncalibrated_quantile = 0.90\n'
+        'uncertainty = "temporal"\nclaims = "not_red"\n'
+    ),
 }
 
 

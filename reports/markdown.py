@@ -45,9 +45,10 @@ def _summary_section(report: BagReport) -> list[str]:
         line = f"- frames reasoned: {s.get('frames_reasoned', 'not recorded')} of {total}"
         gate = s.get("invocation")
         if isinstance(gate, Mapping) and isinstance(gate.get("threshold_value"), int | float):
+            claims = " and the model claims not red" if gate.get("claims") == "not_red" else ""
             line += (
                 f" (where {gate.get('uncertainty', 'model')} uncertainty > "
-                f"{gate['threshold_value']:.3f}, {gate.get('threshold', '')} threshold)"
+                f"{gate['threshold_value']:.3f}, {gate.get('threshold', '')} threshold{claims})"
             )
         lines.append(line)
     if "run_time_s" in s:

@@ -104,3 +104,39 @@ def test_atomic_writes_get_the_mode_a_plain_write_gets(tmp_path: Path) -> None:
     write_text_atomic(atomic, "{}\n")
     assert atomic.stat().st_mode == plain.stat().st_mode  # not mkstemp's 0600
     assert atomic.read_text(encoding="utf-8") == "{}\n"
+
+
+def _claims_tables(states: list[str], has_light: list[bool]) -> Any:
+    import pandas as pd
+
+    n = len(states)
+    rows = pd.DataFrame(
+        {"frame": np.arange(n), "has_light": has_light, "light_id": 7, "state": states}
+    )
+    stamps = np.arange(n, dtype=np.int64) * 100_000_000
+    return SimpleNamespace(
+        n_frames=n, stamps_ns=stamps, light_claims={"offline/traffic_light": rows}
+    )
+
+
+def test_invoke_claims_not_red_skips_the_red_claims() -> None:
+    tables = _claims_tables(
+        ["green", "red", "red", "green", "yellow"], [True, True, True, False, True]
+    )
+    unc = np.array([0.9, 0.9, 0.1, np.nan, 0.9])
+    cfg = AuditConfig()
+    gate = dataclasses.replace(cfg.invoke, mode="uncertainty", threshold="static")
+    every = _frames_to_reason(tables, dataclasses.replace(cfg, invoke=gate), unc, 0.5)
+    assert every is not None and every.tolist() == [0, 1, 4]
+    gate = dataclasses.replace(gate, claims="not_red")
+    not_red = _frames_to_reason(tables, dataclasses.replace(cfg, invoke=gate), unc, 0.5)
+    assert not_red is not None and not_red.tolist() == [0, 4]  # frame 1's claim is red
+
+
+def test_invoke_claims_from_config_and_option() -> None:
+    assert config_from_mapping({"invoke": {"claims": "not_red"}}).invoke.claims == "not_red"
+    with pytest.raises(ConfigError, match="claims"):
+        config_from_mapping({"invoke": {"claims": "red"}})
+    cfg = build_config(argparse.Namespace(invoke_claims="not_red", perception=True))
+    assert cfg.invoke.claims == "not_red"
+    assert AuditConfig().invoke.claims == "all"

@@ -178,6 +178,24 @@ def test_temporal_gate_reads_its_calibration_and_reasons_where_the_answer_moves(
     assert 0 < summary["frames_reasoned"] < 0.2 * summary["frames_total"]
 
 
+def test_not_red_gate_reasons_only_where_the_model_says_not_red(tmp_path: Path) -> None:
+    gate = ["--invoke", "uncertainty", "--threshold", "calibrated", "--uncertainty", "temporal"]
+    base = [str(BAG), "--perception", *gate, "--quiet"]
+    assert main([*base, "--out", str(tmp_path / "all")]) in (0, 1)
+    assert main([*base, "--invoke-claims", "not_red", "--out", str(tmp_path / "nr")]) in (0, 1)
+    every, nr = (
+        json.loads((tmp_path / d / "clean_grid" / "summary.json").read_text())
+        for d in ("all", "nr")
+    )
+    assert nr["invocation"]["claims"] == "not_red" and every["invocation"]["claims"] == "all"
+    assert 0 < nr["frames_reasoned"] < every["frames_reasoned"]
+    frames = pd.read_csv(tmp_path / "nr" / "clean_grid" / "frames.csv")
+    offline = frames[frames["source"] == "offline/traffic_light"]
+    assert len(offline) and (offline["claimed"] != "red").all()  # no red claim was checked
+    report = (tmp_path / "nr" / "clean_grid" / "report.md").read_text()
+    assert "threshold and the model claims not red)" in report
+
+
 def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     rain = SAMPLES / "town_spider_200_rain.mcap"
     assert main([str(rain), "--perception", "--out", str(tmp_path), "--quiet"]) == 1
