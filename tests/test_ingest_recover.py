@@ -105,3 +105,30 @@ def test_the_cut_inside_an_mcap_chunk_still_yields_its_front(form: str, tmp_path
     t = read_log(path, DEFAULT_TOPICS)
     assert 100 < t.n_frames < 300
     assert [w for w in t.warnings if "cut off" in w]
+
+
+def test_a_recovered_mcap_keeps_its_messages_in_the_file(tmp_path: Path) -> None:
+    from audit.ingest.recover import recover_mcap
+
+    cut = _cut(SAMPLES / "town_spider_200_rain.mcap", tmp_path / "c.mcap", 0.6)
+    container = recover_mcap(cut, "test")
+    try:
+        payloads = [p for msgs in container._messages.values() for _, p in msgs]
+        # (chunk, start, end) references into the mapped file, not copies of the bytes
+        assert payloads and all(isinstance(p, tuple) for p in payloads)
+        conns = container.connections()
+        first = next(raw for _, _, raw in container.raw(conns))
+        assert isinstance(first, bytes) and len(first) > 0
+    finally:
+        container.close()
+
+
+def test_a_damaged_mcap_record_ends_the_scan_not_the_log(tmp_path: Path) -> None:
+    data = bytearray((SAMPLES / "town_spider_200_rain.mcap").read_bytes())
+    data = data[: int(len(data) * 0.7)]
+    start = int(len(data) * 0.65)  # garbage lengths inside the later part of the file
+    data[start : start + 64] = b"\xff" * 64
+    path = tmp_path / "damaged.mcap"
+    path.write_bytes(bytes(data))
+    t = read_log(path, DEFAULT_TOPICS)
+    assert t.n_frames > 0 and [w for w in t.warnings if "cut off (or damaged)" in w]

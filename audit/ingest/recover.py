@@ -10,9 +10,8 @@ records of the connections first seen in them, and an MCAP file's records come i
 module scans them that way, keeps every record before the cut, and hands the messages out like
 any other container; the log's warnings say how much was read and that the tail is missing.
 
-A ROS1 bag's messages stay in the file (memory-mapped): the scan keeps an index, and reading
-a topic decompresses its chunks again, two at a time at most. An MCAP file's messages are held
-in memory (the `mcap` stream reader hands out their bytes).
+Messages stay in the file (memory-mapped): the scan keeps where each one is, and reading a
+topic decompresses its chunks again, two at a time at most.
 This module, `formats.py`, `read.py` and `fastobjects.py` are the only readers of log files.
 """
 
@@ -22,7 +21,6 @@ import bz2
 import contextlib
 import functools
 import heapq
-import io
 import mmap
 import struct
 from collections.abc import Callable, Iterator
@@ -45,19 +43,20 @@ _OP_MSG, _OP_BAG_HEADER, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 2, 3, 
 
 
 Payload = bytes | tuple[int, int, int]  # the message, or (chunk, start, end) inside a chunk
+_Buffer = bytes | mmap.mmap  # a decompressed chunk, or the file itself (unchunked records)
 
 
 class RecoveredContainer(Container):
-    """Messages read from the front of a cut-off log. A ROS1 bag's messages stay in the file
-    (mapped, not read) and its chunks are decompressed again when a topic is read, two at a
-    time at most; an MCAP file's messages are held in memory."""
+    """Messages read from the front of a cut-off log. They stay in the file (mapped, not
+    read), and their chunks are decompressed again when a topic is read, two at a time at
+    most."""
 
     def __init__(self, path: Path, ros1: bool) -> None:
         super().__init__(path, ros1)
         self._conns: list[Connection] = []
         self._messages: dict[int, list[tuple[int, Payload]]] = {}  # connection id -> messages
-        self._chunks: list[Callable[[], bytes]] = []  # how to get each chunk's records again
-        self._cache: dict[int, bytes] = {}
+        self._chunks: list[Callable[[], _Buffer]] = []  # how to get each chunk's records again
+        self._cache: dict[int, _Buffer] = {}
         self._closers: list[Callable[[], None]] = []
 
     def connections(self) -> list[Connection]:
@@ -84,7 +83,7 @@ class RecoveredContainer(Container):
         idx, start, end = payload
         return self._chunk(idx)[start:end]
 
-    def _chunk(self, idx: int) -> bytes:
+    def _chunk(self, idx: int) -> _Buffer:
         if idx not in self._cache:
             if len(self._cache) >= 2:  # messages come in time order, and so do chunks
                 self._cache.pop(next(iter(self._cache)))
@@ -290,89 +289,158 @@ def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
 
 def recover_mcap(path: Path, why: str) -> RecoveredContainer:
     """Read an MCAP file record by record from the front (no summary or footer needed), then
-    the front of the chunk the cut fell inside."""
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
+    the front of the chunk the cut fell inside. Messages stay in the file (mapped): the scan
+    keeps where each one is, and reading a topic decompresses its chunks again."""
     out = RecoveredContainer(path, ros1=False)
-    schemas: dict[int, Any] = {}
-    seen: set[int] = set()
-
-    def take(source: Any, skip_magic: bool) -> None:
-        with contextlib.suppress(Exception):  # the cut: a record that ends early, no footer
-            for record in StreamReader(source, skip_magic=skip_magic).records:
-                if isinstance(record, Schema):
-                    schemas[record.id] = record
-                elif isinstance(record, Channel) and record.id not in seen:
-                    conn = _mcap_connection(record, schemas.get(record.schema_id), out)
-                    if conn is not None:
-                        seen.add(record.id)
-                        out._conns.append(conn)
-                elif isinstance(record, Message):
-                    out._add_message(record.channel_id, record.log_time, bytes(record.data))
-
-    with path.open("rb") as f:
-        take(f, skip_magic=False)
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
-            tail = _mcap_cut_chunk(buf)
-    if tail:
-        take(io.BytesIO(tail), skip_magic=True)
-    return out._finish(why)
+    fh = path.open("rb")
+    out._closers.append(fh.close)
+    try:
+        buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError) as err:  # an empty file cannot be mapped
+        out.close()
+        raise IngestError(f"{path}: {why}, and it cannot be mapped ({err})") from err
+    out._closers.append(buf.close)
+    try:
+        if buf[:_MCAP_MAGIC_LEN] == _MCAP_MAGIC:
+            _scan_mcap(out, buf)
+        out._cache.clear()
+        return out._finish(why)
+    except BaseException:
+        out.close()
+        raise
 
 
-_MCAP_MAGIC_LEN = 8
-_MCAP_OP_CHUNK = 0x06
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_MCAP_MAGIC_LEN = len(_MCAP_MAGIC)
+_MCAP_OP_SCHEMA, _MCAP_OP_CHANNEL, _MCAP_OP_MESSAGE, _MCAP_OP_CHUNK = 0x03, 0x04, 0x05, 0x06
+_MCAP_COMPRESSIONS = (b"", b"zstd", b"lz4")
 
 
-def _mcap_cut_chunk(buf: Any) -> bytes | None:
-    """The records of the chunk record that the cut fell inside, as far as they decompress
-    (MCAP: opcode u8, length u64, then the chunk's times, sizes, compression and records)."""
-    pos = _MCAP_MAGIC_LEN
-    while pos + 9 <= len(buf):
+class _Reader:
+    """Little-endian fields of one MCAP record, read in order."""
+
+    def __init__(self, buf: Any, pos: int, end: int) -> None:
+        self.buf, self.pos, self.end = buf, pos, end
+
+    def int(self, fmt: str) -> int:
+        size = struct.calcsize(fmt)
+        if self.pos + size > self.end:
+            raise ValueError("record too short")
+        (value,) = struct.unpack_from(fmt, self.buf, self.pos)
+        self.pos += size
+        return int(value)
+
+    def blob(self, fmt: str = "<I") -> bytes:
+        n = self.int(fmt)
+        if self.pos + n > self.end:
+            raise ValueError("record too short")
+        data = bytes(self.buf[self.pos : self.pos + n])
+        self.pos += n
+        return data
+
+    def text(self) -> str:
+        return self.blob().decode()
+
+
+def _mcap_records(buf: Any, pos: int, end: int) -> Iterator[tuple[int, int, int]]:
+    """(opcode, body start, body end) of each record (opcode u8, length u64, body); the last
+    one may be cut (body end past `end`)."""
+    while pos + 9 <= end:
         op = buf[pos]
         (length,) = struct.unpack_from("<Q", buf, pos + 1)
         start = pos + 9
-        if start + length <= len(buf):
-            pos = start + length
-            continue
-        if op != _MCAP_OP_CHUNK or start + 32 > len(buf):
-            return None
-        (name_len,) = struct.unpack_from("<I", buf, start + 28)
-        name_end = start + 32 + name_len
-        if name_end + 8 > len(buf):
-            return None
-        compression = bytes(buf[start + 32 : name_end])
-        data = bytes(buf[name_end + 8 :])
-        try:
-            if compression == b"":
-                return data
-            if compression == b"zstd":
-                import zstandard  # the mcap reader's own dependency for zstd chunks
-
-                return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
-            if compression == b"lz4":
-                import lz4.frame
-
-                return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-        except Exception:
-            return None
-        return None
-    return None
+        yield op, start, start + length
+        pos = start + length
 
 
-def _mcap_connection(channel: Any, schema: Any, owner: object) -> Connection | None:
-    if schema is None or channel.message_encoding != "cdr":
+def _scan_mcap(out: RecoveredContainer, buf: mmap.mmap) -> None:
+    schemas: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
+    seen: set[int] = set()
+
+    def record(inner: Any, idx: int, op: int, start: int, end: int) -> None:
+        r = _Reader(inner, start, end)
+        if op == _MCAP_OP_SCHEMA:
+            sid = r.int("<H")
+            schemas[sid] = (r.text(), r.text(), r.blob())
+        elif op == _MCAP_OP_CHANNEL:
+            cid, sid = r.int("<H"), r.int("<H")
+            topic, encoding = r.text(), r.text()
+            if cid not in seen and sid in schemas:
+                conn = _mcap_connection(cid, topic, encoding, schemas[sid], out)
+                if conn is not None:
+                    seen.add(cid)
+                    out._conns.append(conn)
+        elif op == _MCAP_OP_MESSAGE:
+            cid, _seq, log_time = r.int("<H"), r.int("<I"), r.int("<Q")
+            r.int("<Q")  # publish time
+            out._add_message(cid, log_time, (idx, r.pos, end))
+
+    def chunk(load: Callable[[], Any]) -> None:
+        """Index the records of one chunk; its messages stay where they are."""
+        idx = len(out._chunks)
+        out._chunks.append(load)
+        with contextlib.suppress(Exception):  # a damaged record ends its chunk, not the scan
+            inner = out._chunk(idx)
+            for op, start, end in _mcap_records(inner, 0, len(inner)):
+                if end > len(inner):
+                    break  # the cut
+                record(inner, idx, op, start, end)
+
+    whole = len(out._chunks)
+    out._chunks.append(lambda: buf)  # unchunked messages are read from the file itself
+    with contextlib.suppress(Exception):  # a damaged record between chunks: keep what came before
+        for op, start, end in _mcap_records(buf, _MCAP_MAGIC_LEN, len(buf)):
+            if op == _MCAP_OP_CHUNK:
+                r = _Reader(buf, start + 28, min(end, len(buf)))  # after times, size and crc
+                compression = r.blob()
+                if compression not in _MCAP_COMPRESSIONS:
+                    continue  # nothing here could read it; what follows may still read
+                r.int("<Q")  # the length of its records, which run to the record's end
+                if end <= len(buf):
+                    chunk(functools.partial(_load_mcap_chunk, buf, compression, r.pos, end))
+                else:  # the chunk the cut fell inside: its whole records read
+                    chunk(functools.partial(_load_mcap_chunk, buf, compression, r.pos, None))
+            elif end > len(buf):
+                break  # the cut
+            else:
+                with contextlib.suppress(Exception):
+                    record(buf, whole, op, start, end)
+
+
+def _load_mcap_chunk(buf: Any, compression: bytes, start: int, end: int | None) -> bytes:
+    """A chunk's records; with `end` None, the chunk the cut fell inside, as much of it as
+    decompresses (streaming decompressors stop where the data does)."""
+    data = buf[start:end]
+    try:
+        if compression == b"zstd":
+            import zstandard
+
+            return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+        if compression == b"lz4":
+            import lz4.frame
+
+            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+    except Exception:
+        if end is not None:
+            raise
+        return b""
+    return bytes(data)
+
+
+def _mcap_connection(
+    cid: int, topic: str, encoding: str, schema: tuple[str, str, bytes], owner: object
+) -> Connection | None:
+    name, schema_encoding, data = schema
+    if encoding != "cdr":
         return None  # not a ROS 2 topic: nothing here could decode it
     fmt = {"ros2msg": MessageDefinitionFormat.MSG, "ros2idl": MessageDefinitionFormat.IDL}.get(
-        schema.encoding, MessageDefinitionFormat.NONE
+        schema_encoding, MessageDefinitionFormat.NONE
     )
     return Connection(
-        id=channel.id,
-        topic=channel.topic,
-        msgtype=schema.name,
-        msgdef=MessageDefinition(
-            fmt, schema.data.decode() if fmt != MessageDefinitionFormat.NONE else ""
-        ),
+        id=cid,
+        topic=topic,
+        msgtype=name,
+        msgdef=MessageDefinition(fmt, data.decode() if fmt != MessageDefinitionFormat.NONE else ""),
         digest="",
         msgcount=0,
         ext=ConnectionExtRosbag2(serialization_format="cdr", offered_qos_profiles=[]),
