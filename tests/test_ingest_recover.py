@@ -81,12 +81,13 @@ def test_a_nightly_run_audits_the_cut_off_log_and_says_so(
     assert "recording was cut off" in (tmp_path / "out" / "crashed" / "report.md").read_text()
 
 
-def test_a_damaged_record_ends_the_scan_not_the_log(tmp_path: Path) -> None:
-    data = bytearray((SAMPLES / "town_grid_100.bag").read_bytes())
+@pytest.mark.parametrize("name", ["town_grid_100.bag", "town_spider_200_rain.mcap"])
+def test_a_damaged_record_ends_the_scan_not_the_log(name: str, tmp_path: Path) -> None:
+    data = bytearray((SAMPLES / name).read_bytes())
     data = data[: int(len(data) * 0.7)]
     start = int(len(data) * 0.65)  # garbage lengths inside the later part of the file
     data[start : start + 64] = b"\xff" * 64
-    path = tmp_path / "damaged.bag"
+    path = tmp_path / f"damaged{Path(name).suffix}"
     path.write_bytes(bytes(data))
     t = read_log(path, DEFAULT_TOPICS)
     assert t.n_frames > 0 and [w for w in t.warnings if "cut off (or damaged)" in w]
@@ -121,14 +122,3 @@ def test_a_recovered_mcap_keeps_its_messages_in_the_file(tmp_path: Path) -> None
         assert isinstance(first, bytes) and len(first) > 0
     finally:
         container.close()
-
-
-def test_a_damaged_mcap_record_ends_the_scan_not_the_log(tmp_path: Path) -> None:
-    data = bytearray((SAMPLES / "town_spider_200_rain.mcap").read_bytes())
-    data = data[: int(len(data) * 0.7)]
-    start = int(len(data) * 0.65)  # garbage lengths inside the later part of the file
-    data[start : start + 64] = b"\xff" * 64
-    path = tmp_path / "damaged.mcap"
-    path.write_bytes(bytes(data))
-    t = read_log(path, DEFAULT_TOPICS)
-    assert t.n_frames > 0 and [w for w in t.warnings if "cut off (or damaged)" in w]

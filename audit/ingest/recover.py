@@ -163,9 +163,11 @@ def _decompress(compression: bytes, data: bytes) -> bytes:
     raise ValueError(f"unknown chunk compression {compression.decode('ascii', 'replace')}")
 
 
-def recover_ros1(path: Path, why: str) -> RecoveredContainer:
-    """Scan a ROS1 bag whose index is missing or damaged from its first chunk on."""
-    out = RecoveredContainer(path, ros1=True)
+def _recover(
+    path: Path, why: str, ros1: bool, scan: Callable[[RecoveredContainer, mmap.mmap], None]
+) -> RecoveredContainer:
+    """Map the file, let `scan` index its messages, and say what was recovered."""
+    out = RecoveredContainer(path, ros1=ros1)
     fh = path.open("rb")
     out._closers.append(fh.close)
     try:
@@ -175,13 +177,20 @@ def recover_ros1(path: Path, why: str) -> RecoveredContainer:
         raise IngestError(f"{path}: {why}, and it cannot be mapped ({err})") from err
     out._closers.append(buf.close)
     try:
-        return _scan_ros1(out, buf, why)
+        scan(out, buf)
+        out._cache.clear()
+        return out._finish(why)
     except BaseException:
         out.close()
         raise
 
 
-def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredContainer:
+def recover_ros1(path: Path, why: str) -> RecoveredContainer:
+    """Scan a ROS1 bag whose index is missing or damaged from its first chunk on."""
+    return _recover(path, why, True, functools.partial(_scan_ros1, why=why))
+
+
+def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> None:
     if buf[: len(ROS1_MAGIC)] != ROS1_MAGIC:
         raise IngestError(f"{out.path}: {why}, and it is not a ROS1 bag (no #ROSBAG V2.0 line)")
     seen: set[int] = set()
@@ -253,8 +262,6 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> RecoveredCo
                     out._add_message(conn_id, ns, buf[start:end])
     except Exception:  # a damaged record between chunks: keep what came before it
         pass
-    out._cache.clear()
-    return out._finish(why)
 
 
 _COMPRESSIONS = (b"none", b"bz2", b"lz4")
@@ -291,23 +298,7 @@ def recover_mcap(path: Path, why: str) -> RecoveredContainer:
     """Read an MCAP file record by record from the front (no summary or footer needed), then
     the front of the chunk the cut fell inside. Messages stay in the file (mapped): the scan
     keeps where each one is, and reading a topic decompresses its chunks again."""
-    out = RecoveredContainer(path, ros1=False)
-    fh = path.open("rb")
-    out._closers.append(fh.close)
-    try:
-        buf = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
-    except (OSError, ValueError) as err:  # an empty file cannot be mapped
-        out.close()
-        raise IngestError(f"{path}: {why}, and it cannot be mapped ({err})") from err
-    out._closers.append(buf.close)
-    try:
-        if buf[:_MCAP_MAGIC_LEN] == _MCAP_MAGIC:
-            _scan_mcap(out, buf)
-        out._cache.clear()
-        return out._finish(why)
-    except BaseException:
-        out.close()
-        raise
+    return _recover(path, why, False, _scan_mcap)
 
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -354,6 +345,8 @@ def _mcap_records(buf: Any, pos: int, end: int) -> Iterator[tuple[int, int, int]
 
 
 def _scan_mcap(out: RecoveredContainer, buf: mmap.mmap) -> None:
+    if buf[:_MCAP_MAGIC_LEN] != _MCAP_MAGIC:
+        return  # not an MCAP file: nothing is recovered, and the reader's own error stands
     schemas: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
     seen: set[int] = set()
 
