@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -14,6 +16,7 @@ from audit.ingest import read_log
 from audit.ingest.tables import DEFAULT_TOPICS
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
+REALBAGS = Path(__file__).resolve().parents[2] / "shared" / "realbags"
 
 
 def _cut(src: Path, dest: Path, share: float) -> Path:
@@ -122,3 +125,86 @@ def test_a_recovered_mcap_keeps_its_messages_in_the_file(tmp_path: Path) -> None
         assert isinstance(first, bytes) and len(first) > 0
     finally:
         container.close()
+
+
+def _messages(container: Any) -> list[tuple[str, int, str]]:
+    """(topic, stamp, sha256 of the bytes) of every message, over all connections at once."""
+    conns = container.connections()
+    return [(c.topic, ns, hashlib.sha256(raw).hexdigest()) for c, ns, raw in container.raw(conns)]
+
+
+@pytest.mark.parametrize("share", [0.3, 0.6, 0.9])
+@pytest.mark.parametrize("form", ["rosbag2", "db3"])
+def test_a_cut_off_db3_reads_its_front(form: str, share: float, tmp_path: Path) -> None:
+    # bgr8 frames of 9,216 bytes: each overflows its page onto two more (4 KB pages)
+    from bagfactory import BagSpec, write_bag
+
+    spec = BagSpec(frames=120, camera="bgr8", image_size=(64, 48))
+    path = write_bag(tmp_path / "r2", spec, form)
+    full = read_log(path, DEFAULT_TOPICS)
+    data_file = next(path.glob("*.db3")) if path.is_dir() else path
+    data = data_file.read_bytes()
+    data_file.write_bytes(data[: int(len(data) * share)])
+    cut = read_log(path, DEFAULT_TOPICS)
+    n = cut.n_frames
+    assert 0 < n < full.n_frames
+    assert np.array_equal(cut.stamps_ns, full.stamps_ns[:n])
+    assert np.allclose(cut.ego["x_m"].to_numpy(), full.ego["x_m"].to_numpy()[:n])
+    assert cut.camera is not None and full.camera is not None
+    got = np.concatenate([images for _, images in cut.camera.iter_batches(64)])
+    want = np.concatenate([images for _, images in full.camera.iter_batches(64)])
+    assert len(got) > 0 and np.array_equal(got, want[: len(got)])
+    notes = [w for w in cut.warnings if "cut off" in w]
+    assert len(notes) == 1 and "SQLite cannot read it" in notes[0]
+
+
+def test_a_recovered_log_yields_every_message_with_its_own_connection(tmp_path: Path) -> None:
+    """Reading all connections at once (not topic by topic) gives each message its own
+    connection: the recovered file's messages are the intact reader's, one for one."""
+    from bagfactory import BagSpec, write_bag
+
+    from audit.ingest.formats import open_container
+    from audit.ingest.recover import recover_db3, recover_ros1
+
+    spec = BagSpec(frames=60, camera="bgr8", image_size=(64, 48))
+    db3 = write_bag(tmp_path / "a", spec, "db3")
+    bag = write_bag(tmp_path / "b", spec, "ros1")
+    for path, recover in ((db3, recover_db3), (bag, recover_ros1)):
+        intact, recovered = open_container(path), recover(path, "test")
+        try:
+            want, got = _messages(intact), _messages(recovered)
+            assert len({t for t, _, _ in got}) > 2  # several topics in one stream
+            assert sorted(got) == sorted(want)
+        finally:
+            intact.close()
+            recovered.close()
+
+
+def test_a_cut_sqlite_file_that_is_no_rosbag_keeps_the_readers_error(tmp_path: Path) -> None:
+    import sqlite3
+
+    path = tmp_path / "other.db3"
+    with sqlite3.connect(path) as db:
+        db.execute("CREATE TABLE t (x BLOB)")
+        db.executemany("INSERT INTO t VALUES (?)", [(bytes(3000),)] * 200)
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(IngestError) as err:
+        read_log(path, DEFAULT_TOPICS)
+    assert str(path) in str(err.value) and "damaged SQLite file" in str(err.value)
+
+
+def test_a_cut_real_rosbag2_db3_is_recovered_or_refused_in_one_line(tmp_path: Path) -> None:
+    src = REALBAGS / "ros2+rosbag2/rosbag2_tests/resources/sqlite3/cdr_test/cdr_test_0.db3"
+    if not src.exists():
+        pytest.skip("../shared/realbags is not here")
+    data = src.read_bytes()
+    for share in (0.5, 0.8):
+        path = tmp_path / f"cut{share}.db3"
+        path.write_bytes(data[: int(len(data) * share)])
+        try:
+            t = read_log(path, {})
+        except IngestError as err:
+            assert "\n" not in str(err) and str(path) in str(err)
+        else:
+            assert [w for w in t.warnings if "cut off" in w]

@@ -330,11 +330,18 @@ def _recovered(err: IngestError, recover: Callable[[], Container]) -> Container:
 def _open_db3(path: Path) -> Container:
     if not _head(path).startswith(b"SQLite format 3\x00"):
         raise IngestError(f"{path}: not an SQLite (.db3) file")
+    from audit.ingest.recover import recover_db3, sqlite_pages_missing
+
     try:  # rosbags' sqlite reader can fail with raw sqlite3 errors on a damaged file
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
             db.execute("SELECT name FROM sqlite_master").fetchall()
+        missing = sqlite_pages_missing(path)  # a cut file opens, and fails past the cut
+        if missing:
+            raise sqlite3.DatabaseError(f"{missing} pages missing at the end")
     except sqlite3.Error as err:
-        raise IngestError(f"{path}: damaged SQLite file: {_brief(err)}") from err
+        why = f"SQLite cannot read it ({_brief(err)})"
+        error = IngestError(f"{path}: damaged SQLite file: {_brief(err)}")
+        return _recovered(error, lambda: recover_db3(path, why))
     return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
 
 
