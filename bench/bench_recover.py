@@ -6,8 +6,9 @@ LOG defaults to a 10-minute, 10 Hz SUMO log at 640x480 (simulated once, cached u
 bench/.cache/). The log is cut after `share` of its bytes, as a recorder that lost power
 leaves it; then, each in a fresh process, the intact log and the cut one are read with
 `read_log` and every camera frame is decoded (what an audit with perception does), and the
-wall time and peak RSS of each are printed. A recovered log's messages stay in the file, so
-its peak should be near the intact one's, not the file's size above it.
+wall time and peak RSS of each are printed, and at the end how much of the RSS is heap and how
+much the file's pages mapped in (page cache: the kernel drops them under memory pressure). A
+recovered log's messages stay in the file, so its heap should be near the intact one's.
 """
 
 from __future__ import annotations
@@ -33,8 +34,11 @@ tables = read_log(sys.argv[1], DEFAULT_TOPICS)
 n = 0
 for frames, images in tables.camera.iter_batches(256):
     n += len(frames)
+status = dict(line.split(":", 1) for line in open("/proc/self/status") if ":" in line)
+kb = lambda key: float(status.get(key, "0 kB").split()[0]) / 1024
 print(json.dumps({"frames": tables.n_frames, "images": n, "s": time.perf_counter() - t,
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                  "anon_mb": kb("RssAnon"), "file_mb": kb("RssFile"),
                   "cut": any("cut off" in w for w in tables.warnings)}))
 """
 
@@ -66,7 +70,8 @@ def main() -> None:
             r = measure(path)
             print(
                 f"{name:7s} {r['frames']:6.0f} frames, {r['images']:6.0f} images decoded, "
-                f"{r['s']:6.2f} s, peak RSS {r['peak_mb']:6.0f} MB"
+                f"{r['s']:6.2f} s, peak RSS {r['peak_mb']:6.0f} MB (at the end: heap "
+                f"{r['anon_mb']:4.0f} MB, file pages mapped {r['file_mb']:4.0f} MB)"
                 + ("  (recovered)" if r["cut"] else "")
             )
 

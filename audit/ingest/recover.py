@@ -46,6 +46,7 @@ _OP_MSG, _OP_BAG_HEADER, _OP_INDEX, _OP_CHUNK, _OP_CHUNK_INFO, _OP_CONN = 2, 3, 
 
 Payload = bytes | tuple[int, int, int]  # the message, or (chunk, start, end) inside a chunk
 _Buffer = bytes | mmap.mmap  # a decompressed chunk, or the file itself (unchunked records)
+RELEASE_EVERY = 32 << 20  # bytes read between letting the kernel drop the mapped pages
 
 
 class RecoveredContainer(Container):
@@ -60,6 +61,7 @@ class RecoveredContainer(Container):
         self._chunks: list[Callable[[], _Buffer]] = []  # how to get each chunk's records again
         self._cache: dict[int, _Buffer] = {}
         self._closers: list[Callable[[], None]] = []
+        self._map: mmap.mmap | None = None  # the file, mapped
 
     def connections(self) -> list[Connection]:
         return self._conns
@@ -71,11 +73,22 @@ class RecoveredContainer(Container):
 
         # a function per stream: a generator expression here would see only the last `i, c`
         streams = [stream(i, c) for i, c in enumerate(conns)]
-        for ns, _i, conn, payload in heapq.merge(*streams, key=lambda m: (m[0], m[1])):
-            yield conn, ns, self._resolve(payload)
+        read = 0
+        try:
+            for ns, _i, conn, payload in heapq.merge(*streams, key=lambda m: (m[0], m[1])):
+                data = self._resolve(payload)
+                read += len(data)
+                if read > RELEASE_EVERY and self._map is not None:
+                    _release(self._map)  # the pages read so far may go (RSS stays flat)
+                    read = 0
+                yield conn, ns, data
+        finally:
+            if self._map is not None:
+                _release(self._map)
 
     def close(self) -> None:
         self._cache.clear()
+        self._map = None
         for close in reversed(self._closers):
             with contextlib.suppress(Exception):
                 close()
@@ -180,13 +193,29 @@ def _recover(
         out.close()
         raise IngestError(f"{path}: {why}, and it cannot be mapped ({err})") from err
     out._closers.append(buf.close)
+    out._map = buf
     try:
         scan(out, buf)
         out._cache.clear()
+        _release(buf)
         return out._finish(why)
     except BaseException:
         out.close()
         raise
+
+
+def _release(buf: mmap.mmap, start: int = 0, end: int | None = None) -> None:
+    """Let the kernel drop the file's pages that a scan mapped in (they are read again when a
+    topic needs them): a scan touches the whole file, which would otherwise count as memory
+    held until the log is closed."""
+    if not hasattr(mmap, "MADV_DONTNEED"):
+        return
+    page = mmap.PAGESIZE
+    start -= start % page
+    end = len(buf) if end is None else min(end, len(buf))
+    if end > start:
+        with contextlib.suppress(OSError, ValueError):
+            buf.madvise(mmap.MADV_DONTNEED, start, end - start)
 
 
 def recover_ros1(path: Path, why: str) -> RecoveredContainer:
@@ -685,6 +714,8 @@ def _scan_db3(out: RecoveredContainer, buf: mmap.mmap) -> None:
     out._chunks.append(lambda: buf)  # a message whose data lies on its page: read in place
     seen: set[int] = set()
     for page in range(2, pages.count + 1):
+        if page % 4096 == 0:  # every 16 MB of 4 KB pages: what was scanned may go
+            _release(buf, pages.start(page - 4096), pages.start(page))
         with contextlib.suppress(Exception):  # a damaged page costs its rows
             if pages.kind(page) != _LEAF_TABLE:
                 continue
