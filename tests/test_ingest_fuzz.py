@@ -39,3 +39,45 @@ def test_missing_path_is_ingest_error(tmp_path: Path) -> None:
 def test_duplicate_format_is_rejected() -> None:
     with pytest.raises(ValueError, match="already registered"):
         register_format("ros1", lambda p: False)(lambda p: None)  # type: ignore[arg-type,return-value]
+
+
+_BASES: dict[str, bytes] = {}
+
+
+def _base(form: str) -> tuple[bytes, str]:
+    """A small real log of `form` (bytes, suffix), written once per test session."""
+    suffix = {"ros1": ".bag", "mcap": ".mcap", "db3": ".db3"}[form]
+    if form not in _BASES:
+        from bagfactory import BagSpec, write_bag
+
+        with tempfile.TemporaryDirectory() as tmp:
+            spec = BagSpec(frames=40, camera="bgr8", image_size=(64, 48))
+            _BASES[form] = write_bag(Path(tmp) / "base", spec, form).read_bytes()
+    return _BASES[form], suffix
+
+
+@settings(max_examples=90, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    form=st.sampled_from(["ros1", "mcap", "db3"]),
+    keep=st.floats(0.05, 1.0),
+    damage=st.lists(st.tuples(st.floats(0.0, 1.0), st.binary(min_size=1, max_size=48)), max_size=4),
+)
+def test_a_damaged_real_log_reads_or_raises_ingest_error(
+    form: str, keep: float, damage: list[tuple[float, bytes]]
+) -> None:
+    """A real log cut anywhere and overwritten in places (the recovery's own parsers walk
+    such bytes): its tables, or one IngestError, never another exception."""
+    data, suffix = _base(form)
+    buf = bytearray(data[: max(1, int(len(data) * keep))])
+    for where, junk in damage:
+        at = int(where * max(0, len(buf) - len(junk)))
+        buf[at : at + len(junk)] = junk
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"damaged{suffix}"
+        path.write_bytes(bytes(buf))
+        try:
+            tables = read_log(path, DEFAULT_TOPICS)
+        except IngestError as err:
+            assert "\n" not in str(err)
+        else:
+            assert tables.n_frames >= 0

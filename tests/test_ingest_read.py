@@ -187,3 +187,39 @@ def test_progress_reaches_total(tmp_path: Path) -> None:
     calls: list[tuple[int, int]] = []
     read_log(path, DEFAULT_TOPICS, progress=lambda done, total: calls.append((done, total)))
     assert calls and calls[-1][0] == calls[-1][1] >= 600
+
+
+def test_non_finite_poses_are_dropped_with_a_warning(tmp_path: Path) -> None:
+    """A damaged message can decode to NaN or infinity; such rows are dropped (and said), so
+    no distance downstream is poisoned (the clustering refused them with a traceback)."""
+    from audit.cli import main
+
+    objects = (
+        ObjectSpec(track_id=100, x0_m=10.0, y0_m=3.5, vx_mps=8.0),
+        ObjectSpec(track_id=200, x0_m=float("nan"), y0_m=float("inf"), vx_mps=float("nan")),
+    )
+    spec = BagSpec(
+        frames=30,
+        objects=objects,
+        lights=(LightSpec(light_id=1, x_m=50.0, y_m=0.0),),
+        light_claims={"/labels/traffic_light": [(True, 1, 2)] * 30},
+    )
+    path = write_bag(tmp_path / "nan", spec, "ros1")
+    t = read_log(path, DEFAULT_TOPICS)
+    assert set(t.objects["track_id"]) == {100}
+    assert np.isfinite(t.objects[["x_m", "y_m", "yaw_rad", "speed_mps"]].to_numpy()).all()
+    notes = [w for w in t.warnings if "non-finite" in w]
+    assert len(notes) == 1 and str(path) in notes[0] and "30 object rows" in notes[0]
+    assert main([str(path), "--out", str(tmp_path / "out"), "--quiet"]) in (0, 1)
+
+
+def test_an_ego_message_with_a_non_finite_pose_is_dropped(tmp_path: Path) -> None:
+    good = straight_path(8.0)
+
+    def pose(i: int) -> tuple[float, float, float, float]:
+        return (float("nan"), 0.0, 0.0, 8.0) if i in (3, 4) else good(i)
+
+    path = write_bag(tmp_path / "ego", BagSpec(frames=20, ego_path=pose), "ros1")
+    t = read_log(path, DEFAULT_TOPICS)
+    assert t.n_frames == 18 and np.isfinite(t.ego["x_m"].to_numpy()).all()
+    assert [w for w in t.warnings if "2 messages with a non-finite pose" in w]

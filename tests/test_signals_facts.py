@@ -289,3 +289,15 @@ def test_ego_stopping_marks_the_braking_before_the_wait() -> None:
     assert stopping and max(stopping) < min(waiting)
     assert set(stopping.values()) == {1000}  # it stands 10 m before the line
     assert not _facts(_free_flow_scene())["ego_stopping"]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_a_log_shorter_than_the_settle_time_has_no_coming_change(n: int) -> None:
+    """A log cut down to a few frames (fewer than the 5 frames looked ahead) once raised a
+    broadcasting error here."""
+    claims = light_claims(n, "red")
+    claims.loc[claims["frame"] >= 1, "state"] = "green"
+    scene = Scene(
+        profile_x(n, 20.0, 10.0), np.zeros(n), light_claims={"/labels/traffic_light": claims}
+    )
+    assert isinstance(_facts(scene)["claim_light_soon"], list)

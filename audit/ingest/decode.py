@@ -28,8 +28,16 @@ def stamp_ns(msg: Any, receive_ns: int) -> int:
 
 def yaw_from_quaternion(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Heading (rotation about z) of quaternions, counter-clockwise from x."""
-    yaw: np.ndarray = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    with np.errstate(over="ignore", invalid="ignore"):  # damaged data: read.py drops it
+        yaw: np.ndarray = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return yaw
+
+
+def _norm(v: np.ndarray) -> np.ndarray:
+    """Row norms (the twist's speed); damaged values overflow quietly, read.py drops them."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        out: np.ndarray = np.linalg.norm(v, axis=1)
+    return out
 
 
 def _f(values: list[float]) -> np.ndarray:
@@ -61,7 +69,7 @@ class OdometryAcc:
             "x_m": a[:, 0],
             "y_m": a[:, 1],
             "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
-            "speed_mps": np.linalg.norm(a[:, 6:9], axis=1),
+            "speed_mps": _norm(a[:, 6:9]),
         }
 
     def __len__(self) -> int:
@@ -123,7 +131,7 @@ class ObjectAcc:
             "x_m": a[:, 0],
             "y_m": a[:, 1],
             "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
-            "speed_mps": np.linalg.norm(a[:, 6:9], axis=1),
+            "speed_mps": _norm(a[:, 6:9]),
             "length_m": a[:, 9],
             "width_m": a[:, 10],
         }

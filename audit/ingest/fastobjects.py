@@ -230,9 +230,10 @@ def _columns(raw: bytes, first: _Walk, count: int, size: int) -> dict[str, np.nd
         width = np.where(box, _view(raw, *dims[1], count, size), nan)
     else:
         length, width = nan, nan.copy()
-    speed = np.sqrt(
-        got["twist.linear.x"] ** 2 + got["twist.linear.y"] ** 2 + got["twist.linear.z"] ** 2
-    )
+    with np.errstate(over="ignore", invalid="ignore"):  # damaged data: read.py drops it
+        speed = np.sqrt(
+            got["twist.linear.x"] ** 2 + got["twist.linear.y"] ** 2 + got["twist.linear.z"] ** 2
+        )
     return {
         "track_id": got["id"].astype(np.int64),
         "classification": got["classification"].astype(np.int64),

@@ -245,7 +245,8 @@ def _fill(container: Container, result: _Read, ticker: _Ticker) -> None:
 def _assemble(path: Path, reads: dict[Role, _Read], notes: list[str], tol_ns: int) -> LogTables:
     warnings = list(dict.fromkeys(notes))
     cov: dict[Role, RoleCoverage] = {}
-    ego = _ego_table(reads[Role.EGO_ODOMETRY].acc, warnings)
+    odom = reads[Role.EGO_ODOMETRY]
+    ego = _ego_table(odom.acc, warnings, f"{path}: role {odom.role.value}: topic '{odom.topic}'")
     n = len(ego)
     frame_ns = ego["stamp_ns"].to_numpy(dtype=np.int64)
     cov[Role.EGO_ODOMETRY] = _coverage(reads[Role.EGO_ODOMETRY], n, 0)
@@ -253,12 +254,12 @@ def _assemble(path: Path, reads: dict[Role, _Read], notes: list[str], tol_ns: in
     has_info = _static(reads[Role.EGO_INFO], cov, n)
     ego_id: int | None = reads[Role.EGO_INFO].acc.ego_id if has_info else None
 
-    objects = _objects(reads[Role.OBJECTS], frame_ns, tol_ns, cov, drop_id=ego_id)
+    objects = _objects(reads[Role.OBJECTS], frame_ns, tol_ns, cov, warnings, ego_id, path)
     if objects is None:
         objects = _empty(OBJECT_COLUMNS)
     object_claims: dict[str, pd.DataFrame] = {}
     for role in OBJECT_CLAIM_ROLES:
-        table = _objects(reads[role], frame_ns, tol_ns, cov)
+        table = _objects(reads[role], frame_ns, tol_ns, cov, warnings, path=path)
         if table is not None:
             object_claims[reads[role].topic] = table
     light_claims: dict[str, pd.DataFrame] = {}
@@ -267,7 +268,7 @@ def _assemble(path: Path, reads: dict[Role, _Read], notes: list[str], tol_ns: in
         if table is not None:
             light_claims[reads[role].topic] = table
     truth_light = _light_claims(reads[Role.TRUTH_LIGHT], frame_ns, tol_ns, cov)
-    truth_objects = _objects(reads[Role.TRUTH_OBJECTS], frame_ns, tol_ns, cov)
+    truth_objects = _objects(reads[Role.TRUTH_OBJECTS], frame_ns, tol_ns, cov, warnings, path=path)
 
     lights = empty_lights()
     if _static(reads[Role.LIGHT_INFO], cov, n):
@@ -330,8 +331,35 @@ def _empty(columns: Mapping[str, str]) -> pd.DataFrame:
     return pd.DataFrame({k: pd.Series(dtype=v) for k, v in columns.items()})
 
 
-def _ego_table(acc: dec.OdometryAcc, warnings: list[str]) -> pd.DataFrame:
+POSE_COLUMNS = ("x_m", "y_m", "yaw_rad", "speed_mps")  # a row without these cannot be placed
+
+
+def _finite_rows(cols: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Per row: its pose and speed are finite numbers (a damaged message can decode to NaN,
+    infinities or 1e308, which would poison every distance computed from it)."""
+    n = len(next(iter(cols.values()))) if cols else 0
+    ok = np.ones(n, dtype=bool)
+    with np.errstate(invalid="ignore", over="ignore"):
+        for key in POSE_COLUMNS:
+            if key in cols:
+                values = np.asarray(cols[key], dtype=np.float64)
+                ok &= np.isfinite(values) & (np.abs(values) < MAX_COORD)
+    return ok
+
+
+MAX_COORD = 1e9  # metres, m/s or radians: beyond this a value is damage, not a drive
+
+
+def _ego_table(acc: dec.OdometryAcc, warnings: list[str], where: str = "") -> pd.DataFrame:
+    """The ego's frames; `where` (the log and topic) names them in a warning."""
     cols = acc.columns()
+    ok = _finite_rows(cols)
+    if not ok.all():
+        cols = {k: v[ok] for k, v in cols.items()}
+        warnings.append(
+            f"{where}: {int((~ok).sum())} messages with a non-finite pose or speed dropped "
+            "(damaged data)"
+        )
     stamps = cols["stamp_ns"]
     if len(stamps) > 1 and np.any(np.diff(stamps) < 0):
         # frames must follow time for alignment; bag order is kept where stamps agree
@@ -353,7 +381,9 @@ def _objects(
     frame_ns: np.ndarray,
     tol_ns: int,
     cov: dict[Role, RoleCoverage],
+    warnings: list[str],
     drop_id: int | None = None,
+    path: Path | None = None,
 ) -> pd.DataFrame | None:
     if not r.usable:
         cov[r.role] = _coverage(r, 0, 0)
@@ -366,9 +396,16 @@ def _objects(
     for key, values in arrays.rows.items():
         data[key] = values[rows]
     df = pd.DataFrame(data)
+    ok = _finite_rows({k: df[k].to_numpy() for k in POSE_COLUMNS if k in df})
+    if not ok.all():
+        df = df[ok]
+        warnings.append(
+            f"{path}: role {r.role.value}: topic '{r.topic}': {int((~ok).sum())} object rows "
+            "with a non-finite pose or speed dropped (damaged data)"
+        )
     if drop_id is not None:
-        df = df[df["track_id"] != drop_id].reset_index(drop=True)
-    return df.astype(OBJECT_COLUMNS)[list(OBJECT_COLUMNS)]
+        df = df[df["track_id"] != drop_id]
+    return df.reset_index(drop=True).astype(OBJECT_COLUMNS)[list(OBJECT_COLUMNS)]
 
 
 def _light_claims(

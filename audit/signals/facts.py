@@ -621,8 +621,9 @@ def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold:
         fresh = (starts == 0) | (state[np.maximum(starts - 1, 0)] == "")
         steady = (run_end[run - 1] - starts + 1 >= hold) | fresh
         for d in range(1, ahead + 1):
-            later = np.r_[state[d:], np.full(d, "", dtype=object)]
-            lasting = np.r_[run_len[d:], np.zeros(d, dtype=np.int64)] >= hold
+            pad = min(d, n)  # a log shorter than `ahead` frames: no frame has a later one
+            later = np.r_[state[d:], np.full(pad, "", dtype=object)]
+            lasting = np.r_[run_len[d:], np.zeros(pad, dtype=np.int64)] >= hold
             change = selected & steady & (state != "") & (later != "") & (later != state)
             change &= lasting
             out.update(
