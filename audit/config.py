@@ -15,7 +15,7 @@ A config file mirrors these sections (see docs/config.md)::
     window_s = 20.0
 
     [rules.traffic_light]   # parameters of a rule pack, by name (see `audit explain RULE`)
-    stop_line_tolerance_cm = 600
+    first_in_line_cm = 600
 
     [invoke]
     mode = "uncertainty"
@@ -27,6 +27,7 @@ A config file mirrors these sections (see docs/config.md)::
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -171,6 +172,21 @@ _RANGES = {
     ("invoke", "calibrated_quantile"): (0.0, 1.0),
     ("report", "merge_gap_s"): (0.0, 3600.0),
 }
+# Lower bounds of numeric keys; every key of [signals] (distances, speeds, angles, times) is
+# at least 0. A negative tolerance or picture count would silently match or show nothing.
+_AT_LEAST: dict[tuple[str, str], float] = {
+    ("align", "tolerance_ms"): 0.0,
+    ("clusters", "window_s"): 0.0,
+    ("clusters", "step_s"): 0.0,
+    ("clusters", "eps_m"): 0.0,
+    ("clusters", "min_samples"): 1,
+    ("invoke", "dynamic_fraction"): 0.0,
+    ("invoke", "spread_s"): 0.0,
+    ("perception", "batch"): 1,
+    ("report", "max_pictures"): 0,
+}
+_AT_LEAST_IN_SECTION = {"signals": 0.0}
+_INFINITE_OK = {("invoke", "static_threshold")}  # inf: never invoke, -inf: every frame
 
 
 def parse_topic_overrides(items: list[str] | tuple[str, ...]) -> dict[Role, str]:
@@ -210,6 +226,16 @@ def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> 
             ok = isinstance(value, type(default))
         if not ok:
             raise ConfigError(f"{where}.{key}: expected {type(default).__name__}, got {value!r}")
+        if (
+            isinstance(value, float)
+            and not math.isfinite(value)
+            and (math.isnan(value) or (section, key) not in _INFINITE_OK)
+        ):
+            raise ConfigError(f"{where}.{key}: expected a finite number, got {value!r}")
+        low = _AT_LEAST.get((section, key), _AT_LEAST_IN_SECTION.get(section))
+        number = isinstance(value, int | float) and not isinstance(value, bool)
+        if low is not None and number and value < low:
+            raise ConfigError(f"{where}.{key}: must be at least {low}, got {value!r}")
         bounds = _RANGES.get((section, key))
         if bounds and not bounds[0] <= value <= bounds[1]:
             raise ConfigError(f"{where}.{key}: {value!r} is not in [{bounds[0]}, {bounds[1]}]")

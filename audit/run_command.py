@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import sys
 import time
@@ -145,6 +146,23 @@ def _ensure_out(out: Path) -> None:
         raise ConfigError(f"--out {out}: the output folder is not writable")
 
 
+def _check_rule_params(cfg: AuditConfig, source: str | None = None) -> None:
+    """Parameters for a pack that does not exist are a typo, not a setting to ignore (those of
+    a registered pack this run does not use may stay, for the runs that do)."""
+    if not cfg.rule_params:
+        return
+    from datalog import list_packs
+
+    known = list(dict.fromkeys([*list_packs(), *cfg.rules]))
+    for name in cfg.rule_params:
+        if name not in known:
+            where = f"{source}: " if source else ""
+            raise ConfigError(
+                f"{where}[rules.{name}]: no rule pack named {name!r}; packs: {', '.join(known)} "
+                "(a pack of your own takes its parameters under the path given to --rules)"
+            )
+
+
 def build_config(args: argparse.Namespace) -> AuditConfig:
     """The config file, then the command-line options on top."""
     cfg = load_config(getattr(args, "config", None))
@@ -165,9 +183,11 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
             try:
                 value = float(args.threshold)
             except ValueError:
+                value = math.nan
+            if math.isnan(value):
                 raise ConfigError(
                     f"--threshold {args.threshold!r}: expected 'dynamic', 'calibrated' or a number"
-                ) from None
+                )
             invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
     if getattr(args, "uncertainty", None):
         invoke = dataclasses.replace(invoke, uncertainty=args.uncertainty)
@@ -184,6 +204,7 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
             raise ConfigError("--workers must be at least 1")
         changes["workers"] = args.workers
     cfg = dataclasses.replace(cfg, **changes)
+    _check_rule_params(cfg, getattr(args, "config", None))
     if cfg.invoke.mode == "uncertainty" and not cfg.perception.enabled:
         raise ConfigError("--invoke uncertainty needs model uncertainty: add --perception")
     return cfg
