@@ -23,6 +23,9 @@ def _depends(pack: RulePack, head: str) -> list[ParsedRule]:
 
 def _find(rule_id: str) -> tuple[RulePack, str]:
     pack_name, _, local = rule_id.partition(".")
+    if pack_name in list_packs() and not local:  # a pack, not one of its rules
+        ids = ", ".join(r.id for r in load_pack(pack_name).rule_specs)
+        raise RuleError(f"{rule_id!r} is a rule pack; explain one of its rules: {ids}")
     if pack_name not in list_packs() or not local:
         raise RuleError(f"unknown rule {rule_id!r}; `audit list-rules` lists them")
     return load_pack(pack_name), local

@@ -120,3 +120,6 @@ def test_explain_and_list_rules() -> None:
     assert "green_contradicted(F, S, Sub, W) <=" in text
     with pytest.raises(RuleError, match="unknown rule"):
         explain_rule("traffic_light.nope")
+    # a pack's name alone: the error lists its rules
+    with pytest.raises(RuleError, match=r"is a rule pack; .*traffic_light\.green_contradicted"):
+        explain_rule("traffic_light")

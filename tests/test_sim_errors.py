@@ -23,11 +23,17 @@ def test_unknown_scenario_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixt
 
 @pytest.mark.parametrize(
     ("key", "value"),
-    [("weather", "snow"), ("obstacle", "moose"), ("container", "zip"), ("network", "moon")],
+    [
+        ("weather", "snow"),
+        ("obstacle", "moose"),
+        ("container", "zip"),
+        ("network", "moon"),
+        ("seed", -1),  # raised a traceback from numpy
+    ],
 )
-def test_bad_choices_name_the_key(key: str, value: str, tmp_path: Path) -> None:
+def test_bad_choices_name_the_key(key: str, value: object, tmp_path: Path) -> None:
     cfg = SimConfig(out=tmp_path / "x.bag", **{key: value})  # type: ignore[arg-type]
-    with pytest.raises(SimulationError, match=value):
+    with pytest.raises(SimulationError, match=str(value)):
         simulate(cfg)
 
 

@@ -88,6 +88,8 @@ class SimConfig:
             raise SimulationError(f"network {self.network}: file not found")
         if self.vehicles < 0:
             raise SimulationError(f"vehicles: must be >= 0, got {self.vehicles}")
+        if not 0 <= self.seed < 2**31:  # SUMO's --seed and numpy's generator take these
+            raise SimulationError(f"seed: must be within 0..{2**31 - 1}, got {self.seed}")
         if not 1.0 <= self.duration_s <= 3600.0:
             raise SimulationError(f"duration_s: must be within 1..3600 s, got {self.duration_s}")
         if self.flip_rate_per_min < 0:
