@@ -546,6 +546,8 @@ class _Pages:
         file (start, end) when they all lie on the page. None when it overflows past the cut."""
         size, pos = _varint(self.buf, cell)
         rowid, pos = _varint(self.buf, pos)
+        if size > len(self.buf):
+            return None  # a damaged cell: no payload is larger than the file
         local = self._local(size)
         if local >= size:
             return rowid, (pos, pos + size)
