@@ -208,3 +208,25 @@ def test_a_cut_real_rosbag2_db3_is_recovered_or_refused_in_one_line(tmp_path: Pa
             assert "\n" not in str(err) and str(path) in str(err)
         else:
             assert [w for w in t.warnings if "cut off" in w]
+
+
+def test_a_db3_cell_with_an_absurd_payload_size_is_skipped_at_once() -> None:
+    """A damaged cell claiming 2^56 bytes over an overflow chain that points at itself: the
+    reader gives up on it instead of following the chain for ever."""
+    import struct
+
+    from audit.ingest.recover import _Pages
+
+    page = 4096
+    buf = bytearray(page * 3)
+    buf[:16] = b"SQLite format 3\x00"
+    struct.pack_into(">H", buf, 16, page)
+    leaf = page  # page 2: a table leaf page with one cell
+    buf[leaf] = 0x0D
+    struct.pack_into(">H", buf, leaf + 3, 1)
+    struct.pack_into(">H", buf, leaf + 8, 100)
+    cell = leaf + 100
+    buf[cell : cell + 9] = b"\xff" * 8 + b"\x01"  # payload size varint: 2^56 and more
+    buf[cell + 9] = 1  # rowid 1
+    struct.pack_into(">I", buf, cell + 10 + 489, 2)  # its overflow chain: page 2, again
+    assert _Pages(bytes(buf)).record(cell) is None
