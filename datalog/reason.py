@@ -146,6 +146,15 @@ def _worker_signals() -> None:
     group, is the parent's to act on: it ends the pool."""
     signal.signal(signal.SIGTERM, _exit_quietly)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked since the fork
+
+
+# Blocked while the pool forks its workers: a signal in that window would reach a worker that
+# still has the parent's handlers (a KeyboardInterrupt in its start-up, a pool that replaces
+# it while the parent ends the pool), or interrupt the parent halfway through creating the
+# pool (workers no one ends). Workers unblock them once their own handlers are in place; the
+# parent as soon as the pool is whole, inside the `with` that ends it.
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 def _exit_quietly(signum: int, frame: object) -> None:
@@ -157,8 +166,15 @@ def _run_all(tasks: list[Task], workers: int) -> list[WindowResult]:
         return [_run_task(t) for t in tasks]
     ctx = multiprocessing.get_context("fork")
     _FORKED_TASKS[:] = tasks
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
     try:
-        with ctx.Pool(min(workers, len(tasks)), initializer=_worker_signals) as pool:
+        try:
+            pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_signals)
+        except BaseException:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+            raise
+        with pool:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)  # a pending Ctrl-C lands here
             return pool.map(_run_forked, range(len(tasks)), chunksize=1)
     finally:
         _FORKED_TASKS.clear()

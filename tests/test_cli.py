@@ -447,3 +447,43 @@ def test_version(capsys: pytest.CaptureFixture[str]) -> None:
         main(["--version"])
     assert done.value.code == 0
     assert capsys.readouterr().out.strip() == f"commonsense-audit {__version__}"
+
+
+def _mask_now(index: int) -> tuple[list[int], bool]:
+    import signal
+
+    mask = sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+    return mask, signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_reasoning_workers_take_no_stop_signal_before_their_handlers(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A Ctrl-C that reached a freshly forked worker before its handlers were set raised in
+    its start-up ("Exception ignored in _releaseLock"), and one that reached the parent inside
+    fork's own hooks was swallowed: the run went on. Stress-measured: 5 of 60 runs. Now the
+    stop signals stay blocked from before the fork until each side's handlers are in place."""
+    import importlib
+    import os
+    import signal
+
+    reason = importlib.import_module("datalog.reason")
+    original = reason._worker_signals
+
+    def recording_initializer() -> None:
+        at_start = sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+        (tmp_path / f"{os.getpid()}.txt").write_text(json.dumps(at_start))
+        original()
+
+    monkeypatch.setattr(reason, "_worker_signals", recording_initializer)
+    monkeypatch.setattr(reason, "_run_forked", _mask_now)
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    results = reason._run_all([("", {}, [])] * 4, workers=2)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before  # the parent's, restored
+    starts = [json.loads(p.read_text()) for p in tmp_path.glob("*.txt")]
+    assert len(starts) == 2
+    for mask in starts:  # blocked while the worker started
+        assert int(signal.SIGINT) in mask and int(signal.SIGTERM) in mask
+    for mask, ignores_ctrl_c in results:  # then unblocked, Ctrl-C ignored (the parent's to act)
+        assert int(signal.SIGINT) not in mask and int(signal.SIGTERM) not in mask
+        assert ignores_ctrl_c
