@@ -116,9 +116,14 @@ def check_manifest(table: pd.DataFrame, where: str = "manifest") -> pd.DataFrame
     out["evidence"] = out["evidence"].astype(bool)
     if "bag" in out.columns:
         out["bag"] = out["bag"].astype(str).astype("string")
-    bad_rows = out.index[out["last_frame"] < out["first_frame"]].tolist()
-    if bad_rows:
-        raise EvaluationError(f"{where}: last_frame < first_frame in rows {bad_rows}")
+    for bad, what in (
+        (out["last_frame"] < out["first_frame"], "last_frame < first_frame"),
+        (out["first_frame"] < 0, "a negative first_frame"),
+        (out["end_ns"] < out["start_ns"], "end_ns < start_ns"),
+    ):
+        bad_rows = out.index[bad].tolist()
+        if bad_rows:
+            raise EvaluationError(f"{where}: {what} in rows {bad_rows}")
     return out.reset_index(drop=True)
 
 

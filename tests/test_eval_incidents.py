@@ -152,6 +152,16 @@ def test_read_manifest_and_its_errors(tmp_path: Path) -> None:
     assert len(read_manifest(path)) == 0  # a clean log: no injected errors
     with pytest.raises(EvaluationError, match="not found"):
         read_manifest(tmp_path / "none.csv")
+    for change, needle in (
+        ({"first_frame": -5}, "a negative first_frame"),
+        ({"last_frame": 2}, "last_frame < first_frame"),
+        ({"end_ns": 0}, "end_ns < start_ns"),
+    ):
+        _manifest([("obstacle_missing", OBJ, 5, 9, True)]).assign(**change).to_csv(
+            path, index=False
+        )
+        with pytest.raises(EvaluationError, match=needle):
+            read_manifest(path)
 
 
 def test_write_eval_writes_csv_and_markdown(tmp_path: Path) -> None:
