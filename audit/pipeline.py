@@ -130,10 +130,12 @@ def audit_bag_modes(
 
     uncertainty: np.ndarray | None = None
     threshold: float | None = None
-    if cfg.perception.enabled:
+    if cfg.perception.enabled and _has_camera(tables):
         say("perception")
         tables, uncertainty, threshold = _add_offline_light_claims(tables, cfg)
         clock.lap("perception")
+    elif cfg.perception.enabled:
+        tables = _without_camera(tables, cfg)
 
     say("events and clusters")
     events = _events(tables, cfg)
@@ -253,6 +255,26 @@ def _load_pack(name: str, cfg: AuditConfig) -> Any:
         raise ConfigError(str(err)) from err
 
 
+def _has_camera(tables: LogTables) -> bool:
+    return tables.camera is not None and len(tables.camera) > 0
+
+
+def _without_camera(tables: LogTables, cfg: AuditConfig) -> LogTables:
+    """A log without front-camera images loses the offline stream, not its audit: the other
+    claim streams are audited, and with `--invoke uncertainty` every frame is reasoned on
+    (there is no model uncertainty to gate on). The log's warnings say so."""
+    gate = (
+        "; with no model uncertainty to gate on, the reasoning ran on every frame"
+        if cfg.invoke.mode == "uncertainty"
+        else ""
+    )
+    warning = (
+        f"{tables.path}: {OFFLINE_LIGHT_SOURCE}: no front-camera images (role camera or "
+        f"camera_compressed), so the light model was not run{gate}"
+    )
+    return dataclasses.replace(tables, warnings=(*tables.warnings, warning))
+
+
 def _add_offline_light_claims(
     tables: LogTables, cfg: AuditConfig
 ) -> tuple[LogTables, np.ndarray, float]:
@@ -264,11 +286,8 @@ def _add_offline_light_claims(
     from perception import calibrated_threshold, load_light_model
     from perception.errors import ModelError
 
-    if tables.camera is None or len(tables.camera) == 0:
-        raise IngestError(
-            f"{tables.path}: --perception needs the front camera (role camera or "
-            "camera_compressed), which this log lacks"
-        )
+    if tables.camera is None or len(tables.camera) == 0:  # audit_bag_modes checked it
+        raise IngestError(f"{tables.path}: the light model needs front-camera images")
     try:
         model = load_light_model(cfg.perception.light_model, _weights_dir(cfg))
     except ModelError as err:
@@ -411,6 +430,8 @@ def _frames_to_reason(
 ) -> np.ndarray | None:
     if cfg.invoke.mode == "always":
         return None
+    if uncertainty is None and cfg.perception.enabled and not _has_camera(tables):
+        return None  # no camera, no model, no uncertainty: every frame (`_without_camera`)
     if uncertainty is None:
         raise ConfigError(
             "[invoke] mode = 'uncertainty' needs model uncertainty: enable perception "

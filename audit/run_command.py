@@ -567,8 +567,13 @@ def _frame_eval(
 
     rows: list[dict[str, Any]] = []
     data = result.light_eval
-    if data is None or data.truth is None or data.offline is None:
+    if data is None or data.truth is None:
         raise ConfigError(f"{log}: frame-level evaluation needs /ground_truth/traffic_light")
+    if data.offline is None:
+        raise ConfigError(
+            f"{log}: frame-level evaluation needs the light model's claims, and this log has "
+            "no front-camera images to run it on"
+        )
     for mode in INVOKE_MODES:
         run = by_mode[mode]
         rows += light_frame_rows(

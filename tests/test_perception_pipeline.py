@@ -240,3 +240,40 @@ def test_both_modes_from_one_run_equal_two_separate_audits() -> None:
         assert together.frames_reasoned == alone.frames_reasoned
         assert together.report.summary["inputs"] == alone.report.summary["inputs"]
     assert shared[1].frames_reasoned < shared[0].frames_reasoned
+
+
+def test_a_log_without_camera_loses_the_offline_stream_not_its_audit(tmp_path: Path) -> None:
+    """A nightly --perception run over logs of which one has no camera: that log is audited on
+    its other claim streams (every frame, with nothing to gate on) and says why; only the frame
+    evaluation, which needs the model's claims, refuses it in one line."""
+    import contextlib
+    import io
+
+    from bagfactory import BagSpec, LightSpec, ObjectSpec, write_bag
+
+    objects = tuple(ObjectSpec(track_id=100 + k, x0_m=10.0 * k, y0_m=3.5) for k in range(4))
+    spec = BagSpec(
+        frames=40,
+        objects=objects,
+        lights=(LightSpec(light_id=1, x_m=50.0, y_m=0.0),),
+        light_claims={
+            "/labels/traffic_light": [(True, 1, 2)] * 40,
+            "/ground_truth/traffic_light": [(True, 1, 2)] * 40,
+        },
+        status={0: {1: 2}},
+    )
+    bag = write_bag(tmp_path / "nocam", spec, "ros1")
+    out = tmp_path / "out"
+    args = [str(bag), "--perception", "--invoke", "uncertainty", "--out", str(out), "--quiet"]
+    assert main(args) in (0, 1)
+    summary = json.loads((out / "nocam" / "summary.json").read_text())
+    assert summary["frames_reasoned"] == summary["frames_total"] == 40
+    assert "offline/traffic_light" not in summary["inputs"]["claim_sources"]
+    notes = [w for w in summary["warnings"] if "no front-camera images" in w]
+    assert len(notes) == 1 and "every frame" in notes[0]
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        manifest = SAMPLES / "clean_grid.manifest.csv"  # no injected error: header only
+        ev = ["eval", str(bag), "--perception", "--manifest", str(manifest)]
+        rc = main([*ev, "--out", str(tmp_path / "ev"), "--quiet"])
+    assert rc == 2 and "no front-camera images to run it on" in err.getvalue()
