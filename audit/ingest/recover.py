@@ -168,15 +168,28 @@ def _ros1_type(name: str) -> str:
     return name if "/msg/" in name or not rest else f"{pkg}/msg/{rest}"
 
 
-def _decompress(compression: bytes, data: bytes) -> bytes:
-    if compression == b"none":
-        return data
-    if compression == b"bz2":
-        return bz2.decompress(data)
-    if compression == b"lz4":
-        import lz4.frame  # rosbags' own dependency
+def _load_chunk(buf: Any, compression: bytes, start: int, end: int | None) -> bytes:
+    """A chunk's records (ROS1: none, bz2, lz4; MCAP: "", zstd, lz4). With `end` None, the
+    chunk the cut fell inside: as much of it as decompresses (a streaming decompressor stops
+    where the data does), nothing where not even that."""
+    data = buf[start:end]
+    try:
+        if compression == b"bz2":
+            return bz2.BZ2Decompressor().decompress(data)
+        if compression == b"lz4":
+            import lz4.frame  # rosbags' and mcap's own dependency
 
-        return bytes(lz4.frame.decompress(data))
+            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
+        if compression == b"zstd":
+            import zstandard
+
+            return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
+    except Exception:
+        if end is not None:
+            raise
+        return b""
+    if compression in (b"none", b""):
+        return bytes(data)
     raise ValueError(f"unknown chunk compression {compression.decode('ascii', 'replace')}")
 
 
@@ -281,7 +294,7 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> None:
                 if compression not in _COMPRESSIONS:
                     continue  # a damaged chunk header: what follows it may still read
                 if end > len(buf):  # the chunk the cut fell inside: its whole records read
-                    chunk(functools.partial(_load_cut_chunk, buf, compression, start))
+                    chunk(functools.partial(_load_chunk, buf, compression, start, None))
                 else:
                     chunk(functools.partial(_load_chunk, buf, compression, start, end))
             elif end > len(buf):
@@ -298,30 +311,6 @@ def _scan_ros1(out: RecoveredContainer, buf: mmap.mmap, why: str) -> None:
 
 
 _COMPRESSIONS = (b"none", b"bz2", b"lz4")
-
-
-def _load_chunk(buf: Any, compression: bytes, start: int, end: int) -> bytes:
-    return _decompress(compression, buf[start:end])
-
-
-def _load_cut_chunk(buf: Any, compression: bytes, start: int) -> bytes:
-    return _decompress_front(compression, buf[start:]) or b""
-
-
-def _decompress_front(compression: bytes, data: bytes) -> bytes | None:
-    """As much of a cut chunk as decompresses: its whole blocks (lz4) or stream (bz2)."""
-    try:
-        if compression == b"none":
-            return data
-        if compression == b"bz2":
-            return bz2.BZ2Decompressor().decompress(data)
-        if compression == b"lz4":
-            import lz4.frame
-
-            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-    except Exception:
-        return None
-    return None
 
 
 # --- MCAP ------------------------------------------------------------------------------------
@@ -423,34 +412,14 @@ def _scan_mcap(out: RecoveredContainer, buf: mmap.mmap) -> None:
                     continue  # nothing here could read it; what follows may still read
                 r.int("<Q")  # the length of its records, which run to the record's end
                 if end <= len(buf):
-                    chunk(functools.partial(_load_mcap_chunk, buf, compression, r.pos, end))
+                    chunk(functools.partial(_load_chunk, buf, compression, r.pos, end))
                 else:  # the chunk the cut fell inside: its whole records read
-                    chunk(functools.partial(_load_mcap_chunk, buf, compression, r.pos, None))
+                    chunk(functools.partial(_load_chunk, buf, compression, r.pos, None))
             elif end > len(buf):
                 break  # the cut
             else:
                 with contextlib.suppress(Exception):
                     record(buf, whole, op, start, end)
-
-
-def _load_mcap_chunk(buf: Any, compression: bytes, start: int, end: int | None) -> bytes:
-    """A chunk's records; with `end` None, the chunk the cut fell inside, as much of it as
-    decompresses (streaming decompressors stop where the data does)."""
-    data = buf[start:end]
-    try:
-        if compression == b"zstd":
-            import zstandard
-
-            return bytes(zstandard.ZstdDecompressor().decompressobj().decompress(data))
-        if compression == b"lz4":
-            import lz4.frame
-
-            return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data))
-    except Exception:
-        if end is not None:
-            raise
-        return b""
-    return bytes(data)
 
 
 def _mcap_connection(
