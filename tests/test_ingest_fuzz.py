@@ -69,6 +69,19 @@ def _base(form: str) -> tuple[bytes, str]:
     return _BASES[form], suffix
 
 
+def _damaged(form: str, keep: float, damage: list[tuple[float, bytes]], where: Path) -> Path:
+    """The base log of `form` cut after `keep` of its bytes and overwritten with each
+    (position as a share, junk) of `damage`, written in `where`."""
+    data, suffix = _base(form)
+    buf = bytearray(data[: max(1, int(len(data) * keep))])
+    for at_share, junk in damage:
+        at = int(at_share * max(0, len(buf) - len(junk)))
+        buf[at : at + len(junk)] = junk
+    path = where / f"damaged{suffix}"
+    path.write_bytes(bytes(buf))
+    return path
+
+
 @settings(max_examples=90, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     form=st.sampled_from(["ros1", "mcap", "db3"]),
@@ -80,14 +93,8 @@ def test_a_damaged_real_log_reads_or_raises_ingest_error(
 ) -> None:
     """A real log cut anywhere and overwritten in places (the recovery's own parsers walk
     such bytes): its tables, or one IngestError, never another exception."""
-    data, suffix = _base(form)
-    buf = bytearray(data[: max(1, int(len(data) * keep))])
-    for where, junk in damage:
-        at = int(where * max(0, len(buf) - len(junk)))
-        buf[at : at + len(junk)] = junk
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"damaged{suffix}"
-        path.write_bytes(bytes(buf))
+        path = _damaged(form, keep, damage, Path(tmp))
         try:
             tables = read_log(path, DEFAULT_TOPICS)
         except IngestError as err:
@@ -113,14 +120,8 @@ def test_a_damaged_log_through_the_whole_audit_ends_in_a_documented_exit_code(
 
     from audit.cli import main
 
-    data, suffix = _base(form)
-    buf = bytearray(data[: max(1, int(len(data) * keep))])
-    for where, junk in damage:
-        at = int(where * max(0, len(buf) - len(junk)))
-        buf[at : at + len(junk)] = junk
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / f"damaged{suffix}"
-        path.write_bytes(bytes(buf))
+        path = _damaged(form, keep, damage, Path(tmp))
         args = [str(path), "--out", str(Path(tmp) / "out"), "--quiet"]
         if perception:
             args += ["--perception", "--invoke", "uncertainty", "--uncertainty", "temporal"]
