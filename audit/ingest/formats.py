@@ -328,9 +328,10 @@ def _recovered(err: IngestError, recover: Callable[[], Container]) -> Container:
 
 @register_format("db3", lambda p: _is_file(p, ".db3"))
 def _open_db3(path: Path) -> Container:
-    if not _head(path).startswith(b"SQLite format 3\x00"):
+    from audit.ingest.recover import SQLITE_MAGIC, recover_db3, sqlite_pages_missing
+
+    if not _head(path).startswith(SQLITE_MAGIC):
         raise IngestError(f"{path}: not an SQLite (.db3) file")
-    from audit.ingest.recover import recover_db3, sqlite_pages_missing
 
     try:  # rosbags' sqlite reader can fail with raw sqlite3 errors on a damaged file
         with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
