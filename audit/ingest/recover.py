@@ -565,11 +565,7 @@ def _varint(buf: Any, pos: int) -> tuple[int, int]:
 
 def _record_values(data: bytes) -> list[tuple[Any, tuple[int, int]]]:
     """The values of an SQLite record, each with where it lies in `data` (start, end)."""
-    hsize, pos = _varint(data, 0)
-    types: list[int] = []
-    while pos < hsize:
-        t, pos = _varint(data, pos)
-        types.append(t)
+    hsize, types = _serial_types(data)
     out: list[tuple[Any, tuple[int, int]]] = []
     body = hsize
     for t in types:
@@ -579,12 +575,10 @@ def _record_values(data: bytes) -> list[tuple[Any, tuple[int, int]]]:
         raw = data[body : body + n]
         if t == 0:
             value: Any = None
-        elif 1 <= t <= 6:
-            value = int.from_bytes(raw, "big", signed=True)
+        elif t in _INT_TYPES:
+            value = _int_value(t, raw)
         elif t == 7:
             (value,) = struct.unpack(">d", raw)
-        elif t in (8, 9):
-            value = t - 8
         elif t >= 12 and t % 2 == 0:
             value = bytes(raw)
         elif t >= 13:
@@ -594,6 +588,20 @@ def _record_values(data: bytes) -> list[tuple[Any, tuple[int, int]]]:
         out.append((value, (body, body + n)))
         body += n
     return out
+
+
+def _serial_types(data: bytes, most: int | None = None) -> tuple[int, list[int]]:
+    """An SQLite record's header: its size and the serial type of each value (at most
+    `most` of them)."""
+    hsize, pos = _varint(data, 0)
+    types: list[int] = []
+    while pos < hsize and (most is None or len(types) < most):
+        t, pos = _varint(data, pos)
+        types.append(t)
+    return hsize, types
+
+
+_INT_TYPES = (1, 2, 3, 4, 5, 6, 8, 9)  # 8 and 9: the integers 0 and 1, stored in no bytes
 
 
 def _int_value(t: int, raw: bytes) -> int:
@@ -709,12 +717,8 @@ def _db3_message(
         base = ref[0]
     else:
         head, base = ref[:64], 0
-    hsize, pos = _varint(head, 0)
-    types: list[int] = []
-    while pos < hsize and len(types) < 5:
-        t, pos = _varint(head, pos)
-        types.append(t)
-    ints = (1, 2, 3, 4, 5, 6, 8, 9)  # 8 and 9: the integers 0 and 1, stored in no bytes
+    hsize, types = _serial_types(head, most=5)
+    ints = _INT_TYPES
     if len(types) != 4 or types[0] != 0 or types[1] not in ints or types[2] not in ints:
         return  # another table's row
     if types[3] < 12 or types[3] % 2:
