@@ -286,8 +286,7 @@ def _add_offline_light_claims(
     from perception import calibrated_threshold, load_light_model
     from perception.errors import ModelError
 
-    if tables.camera is None or len(tables.camera) == 0:  # audit_bag_modes checked it
-        raise IngestError(f"{tables.path}: the light model needs front-camera images")
+    assert tables.camera is not None  # audit_bag_modes runs the model only on a camera log
     try:
         model = load_light_model(cfg.perception.light_model, _weights_dir(cfg))
     except ModelError as err:
