@@ -53,6 +53,8 @@ class SignalConfig:
     proceed_horizon_s: float = 4.0  # ego_proceeds: crosses the stop line within this
     stop_horizon_s: float = 6.0  # ego_stopping: comes to a stand at the line within this
     wait_dist_m: float = 60.0  # ego_waiting: stop line at most this far ahead
+    # a light a claim names governs the ego up to this much travel before its junction
+    approach_max_m: float = 60.0
     lane_half_width_m: float = 1.6  # lateral offset that still counts as the ego's lane
     lead_max_dist_m: float = 60.0
     cross_min_angle_deg: float = 50.0  # heading difference that makes traffic "cross"

@@ -112,7 +112,9 @@ SIGNALS: dict[str, Predicate] = {
         Predicate(
             "governed",
             ("F", "L", "Dist_cm"),
-            "light L governs the ego at F (its trigger volumes), stop line Dist_cm ahead",
+            "light L governs the ego at F (a trigger volume holds the ego, or a claim names L "
+            "and the ego drives into L's junction within the approach limit), stop line Dist_cm "
+            "ahead (negative: past it)",
         ),
         Predicate(
             "ego_waiting",
@@ -186,6 +188,18 @@ SIGNALS: dict[str, Predicate] = {
             ("F", "Gap_cm"),
             "the ego brakes at F and comes to a lasting stand Gap_cm before the stop line "
             "within the stop horizon, without crossing it",
+        ),
+        Predicate(
+            "claim_at_crossing",
+            ("F", "S", "State"),
+            "the ego proceeds at F, and when it crosses the stop line the last claim of source "
+            "S (since F) says State: the claim's own state at the time of the crossing",
+        ),
+        Predicate(
+            "ego_brakes_before_crossing",
+            ("F",),
+            "the ego proceeds at F and brakes (its speed falls over a second) somewhere between "
+            "F and its crossing of the stop line",
         ),
         Predicate(
             "region_observed",

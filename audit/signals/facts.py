@@ -45,7 +45,7 @@ import pandas as pd
 
 from audit.config import AuditConfig, SignalConfig
 from audit.errors import IngestError
-from audit.ingest.tables import GOVERNING_COLUMNS, LIGHT_CLAIM_COLUMNS, LogTables
+from audit.ingest.tables import LIGHT_CLAIM_COLUMNS, LogTables
 from audit.signals.geometry import (
     NO_JUNCTION,
     crossing_angle_rad,
@@ -54,6 +54,7 @@ from audit.signals.geometry import (
     to_local,
     wrap_rad,
 )
+from audit.signals.governing import STOP_LINE_OVERSHOOT_M, governing_light
 from audit.signals.tracks import (
     BLOCKER_CLASSES,
     VEHICLE_CLASSES,
@@ -67,7 +68,6 @@ from audit.signals.tracks import (
 from datalog.vocab import SIGNALS, Behaviour
 
 Row = tuple[int | str, ...]
-STOP_LINE_OVERSHOOT_M = 2.0
 STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
 JUNCTION_PROBE_PAST_LINE_M = 3.0
 LANE_CHANGES = (Behaviour.CHANGE_LANE_LEFT.value, Behaviour.CHANGE_LANE_RIGHT.value)
@@ -131,7 +131,12 @@ def build_facts(
     facts["object_source"] = [(str(s),) for s in tables.object_claims]
     facts["governed"] = _governed(ego, selected)
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
-    facts["ego_proceeds"] = _ego_proceeds(ego, sc, period_s, selected)
+    proceeds, cross = _crossing(ego, sc, period_s)
+    facts["ego_proceeds"] = _ego_proceeds(ego, proceeds, selected)
+    facts["claim_at_crossing"] = _claim_at_crossing(tables, cross, selected)
+    facts["ego_brakes_before_crossing"] = _ego_brakes_before_crossing(
+        _braking(ego, period_s), cross, selected
+    )
     facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
     facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
@@ -169,9 +174,10 @@ def _ego_state(tables: LogTables, sc: SignalConfig, period_s: float) -> _Ego:
     track = annotate_tracks(ego_track(tables), tables, sc)
     if not np.array_equal(track["frame"].to_numpy(), np.arange(tables.n_frames)):
         raise IngestError(f"{tables.path}: ego odometry frames are not 0..{tables.n_frames - 1}")
-    light_id, stop_dist = _governing(tables)
     x, y, yaw = (track[c].to_numpy(np.float64) for c in ("x_m", "y_m", "yaw_rad"))
     jid = track["junction_id"].to_numpy(np.int64)
+    s_m = track["s_m"].to_numpy(np.float64)
+    light_id, stop_dist = governing_light(tables, s_m, jid, yaw, sc.approach_max_m)
     return _Ego(
         x_m=x,
         y_m=y,
@@ -179,26 +185,12 @@ def _ego_state(tables: LogTables, sc: SignalConfig, period_s: float) -> _Ego:
         speed_mps=track["speed_mps"].to_numpy(np.float64),
         stand=track["stand"].to_numpy(bool),
         stands_ahead=track["stands_ahead"].to_numpy(bool),
-        s_m=track["s_m"].to_numpy(np.float64),
+        s_m=s_m,
         junction_id=jid,
         light_id=light_id,
         stop_dist_m=stop_dist,
         junction_ahead=_junction_ahead(tables, x, y, yaw, jid, light_id, stop_dist, sc),
     )
-
-
-def _governing(tables: LogTables) -> tuple[np.ndarray, np.ndarray]:
-    n = tables.n_frames
-    light_id = np.zeros(n, dtype=np.int64)
-    stop_dist = np.full(n, np.nan)
-    gov = tables.governing
-    if len(gov):
-        check_columns(gov, GOVERNING_COLUMNS, f"{tables.path}: governing light")
-        frame = gov["frame"].to_numpy(np.int64)
-        ok = (frame >= 0) & (frame < n)
-        light_id[frame[ok]] = gov["light_id"].to_numpy(np.int64)[ok]
-        stop_dist[frame[ok]] = gov["stop_dist_m"].to_numpy(np.float64)[ok]
-    return light_id, stop_dist
 
 
 def _junction_ahead(
@@ -232,19 +224,73 @@ def _ego_waiting(ego: _Ego, sc: SignalConfig, selected: np.ndarray) -> list[Row]
     return _rows(np.flatnonzero(pick), _cm_array(dist[pick]))
 
 
-def _ego_proceeds(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.ndarray) -> list[Row]:
+def _crossing(ego: _Ego, sc: SignalConfig, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame: whether the ego proceeds (moves, and crosses the governing stop line within
+    proceed_horizon_s without standing), and the frame of that crossing (-1 where it does not).
+
+    The crossing is an event in the frame's future, seen in the log: near the log's end the
+    future is unknown, not "free"."""
     dist = np.where(ego.governed, ego.stop_dist_m, np.inf)
     frames = np.arange(len(dist))
     moving = (ego.speed_mps >= sc.go_speed_mps) & (dist >= 0.0) & (dist <= sc.wait_dist_m)
     # first frame whose travelled arc reaches the stop line (s_m never decreases)
     cross = np.searchsorted(ego.s_m, ego.s_m + np.where(np.isfinite(dist), dist, 0.0))
-    # a crossing must be seen in the log: near its end the future is unknown, not "free"
     in_time = (cross < len(dist)) & (cross - frames <= frames_for(sc.proceed_horizon_s, period_s))
     cross = np.minimum(cross, len(dist) - 1)
     stands = np.r_[0, np.cumsum(ego.stand)]
     no_stop = stands[cross + 1] - stands[frames] == 0
-    pick = selected & moving & in_time & no_stop
-    return _rows(np.flatnonzero(pick), _cm_array(dist[pick]), _cm_array(ego.speed_mps[pick]))
+    proceeds = moving & in_time & no_stop
+    return proceeds, np.where(proceeds, cross, -1)
+
+
+def _ego_proceeds(ego: _Ego, proceeds: np.ndarray, selected: np.ndarray) -> list[Row]:
+    pick = selected & proceeds
+    dist = ego.stop_dist_m[pick]
+    return _rows(np.flatnonzero(pick), _cm_array(dist), _cm_array(ego.speed_mps[pick]))
+
+
+def _braking(ego: _Ego, period_s: float) -> np.ndarray:
+    """Per frame: the ego's speed falls by at least STOPPING_MIN_DECEL_MPS2 over the next
+    second (the same measure of braking that `ego_stopping` uses)."""
+    n = len(ego.speed_mps)
+    one_s = np.minimum(np.arange(n) + frames_for(1.0, period_s), n - 1)
+    out: np.ndarray = ego.speed_mps - ego.speed_mps[one_s] >= STOPPING_MIN_DECEL_MPS2 * 1.0
+    return out
+
+
+def _ego_brakes_before_crossing(
+    braking: np.ndarray, cross: np.ndarray, selected: np.ndarray
+) -> list[Row]:
+    """(F,): the ego proceeds at F and brakes at some frame between F and its crossing."""
+    frames = np.arange(len(cross))
+    brakes = np.r_[0, np.cumsum(braking)]
+    ok = selected & (cross >= 0)
+    ok[ok] = brakes[cross[ok] + 1] - brakes[frames[ok]] > 0
+    return _rows(np.flatnonzero(ok))
+
+
+def _claim_at_crossing(tables: LogTables, cross: np.ndarray, selected: np.ndarray) -> list[Row]:
+    """(F, S, State): the ego proceeds at F, and State is the last claim of S, at or before
+    the frame where the ego crosses the stop line (and not before F)."""
+    n = len(cross)
+    out: list[Row] = []
+    frames = np.arange(n)
+    for source, claims in tables.light_claims.items():
+        if claims.empty:
+            continue
+        f = claims["frame"].to_numpy(np.int64)
+        ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < n)
+        state = np.full(n, "", dtype=object)
+        state[f[ok]] = claims["state"].astype(str).to_numpy()[ok]
+        # index of the last claimed frame at or before each frame (-1: none yet)
+        last = np.maximum.accumulate(np.where(state != "", frames, -1))
+        pick = selected & (cross >= 0)
+        at = np.where(pick, last[np.maximum(cross, 0)], -1)
+        pick &= at >= frames
+        out += [
+            (int(fr), str(source), str(st)) for fr, st in zip(np.flatnonzero(pick), state[at[pick]])
+        ]
+    return out
 
 
 def _ego_stopping(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.ndarray) -> list[Row]:
@@ -272,8 +318,7 @@ def _ego_stopping(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.nda
         # the stop line is not crossed on the way: the stand lies no further than the line
         travelled = ego.s_m[at] - ego.s_m
         ok &= travelled <= dist + STOP_LINE_OVERSHOOT_M
-    one_s = np.minimum(frames + frames_for(1.0, period_s), n - 1)
-    ok &= ego.speed_mps - ego.speed_mps[one_s] >= STOPPING_MIN_DECEL_MPS2 * 1.0
+    ok &= _braking(ego, period_s)
     pick = selected & ok
     return _rows(np.flatnonzero(pick), _cm_array(gap[pick]))
 

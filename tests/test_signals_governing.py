@@ -1,0 +1,146 @@
+"""The governing light where no trigger volume holds the ego: the claim names its light, the
+junction polygon gives the stop line; and the claim's own state when the ego crosses."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from test_signals_builder import LIGHT_ID, STOP_LINE_X_M, Scene, light_claims, profile_x, track
+
+from audit.config import AuditConfig
+from audit.ingest.geometry import governing_table, lights_table
+from audit.ingest.tables import LogTables
+from audit.signals import build_clusters, build_events, build_facts
+from audit.signals.governing import light_junctions, ray_distance_m
+from datalog import load_pack, reason
+
+N = 300
+LABELS = "/labels/traffic_light"
+JUNCTION_ENTRY_X_M = 90.0  # the builder's junction polygon starts here
+
+
+def _carla_light(volume: bool = True) -> dict[int, tuple[float, ...]]:
+    """CARLA's layout: the head on a pole at the kerb 1 m past the line, its trigger volume a
+    3 m deep box across both lanes just before the line (or no volume at all)."""
+    size = (3.0, 8.0) if volume else (0.0, 0.0)
+    # pose (89, -5), yaw 0; the volume's centre (86.5, 0) in the light's frame is (-2.5, 5)
+    return {LIGHT_ID: (89.0, -5.0, 0.0, 0.0, 0.0, 1.0, -2.5, 5.0, *size)}
+
+
+def _with_lights(scene: Scene, lights: dict[int, tuple[float, ...]]) -> LogTables:
+    tables = scene.tables()
+    table = lights_table(lights)
+    return dataclasses.replace(tables, lights=table, governing=governing_table(tables.ego, table))
+
+
+def _facts(tables: LogTables) -> dict[str, list[tuple[int | str, ...]]]:
+    cfg = AuditConfig()
+    events = build_events(tables, cfg.signals)
+    clusters = build_clusters(events, tables, cfg.clusters)
+    return build_facts(tables, events, clusters, cfg)
+
+
+def _queue_scene(claim: str) -> Scene:
+    """The ego stands 12 m before the junction, behind a lead whose front is on the line."""
+    lead = track(1, profile_x(N, 40.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 2.25), np.zeros(N))
+    return Scene(
+        profile_x(N, 20.0, 10.0, stop_at_x_m=78.0),
+        np.zeros(N),
+        objects=[lead],
+        light_claims={LABELS: light_claims(N, claim)},
+    )
+
+
+@pytest.mark.parametrize("volume", [True, False], ids=["thin-volume", "no-volume"])
+def test_claimed_light_governs_a_queued_ego_outside_any_volume(volume: bool) -> None:
+    tables = _with_lights(_queue_scene("green"), _carla_light(volume))
+    assert not (tables.governing["light_id"].to_numpy() != 0)[100:].any()  # no volume holds it
+    facts = _facts(tables)
+    governed = {int(r[0]): r for r in facts["governed"]}
+    assert set(range(100, N)) <= set(governed)
+    # the stop line is where the ego's heading enters the junction polygon: 12 m ahead
+    assert {r[1:] for f, r in governed.items() if f >= 100} == {(LIGHT_ID, 1200)}
+    assert {int(r[0]) for r in facts["ego_waiting"]} >= set(range(100, N))
+    found = reason(facts, [load_pack("traffic_light")]).violations()
+    assert {v.rule_id for v in found} == {"traffic_light.green_contradicted"}
+    assert {v.frame for v in found} >= set(range(100, N))
+
+
+def test_a_correct_claim_outside_the_volume_is_not_contradicted() -> None:
+    facts = _facts(_with_lights(_queue_scene("red"), _carla_light()))
+    assert reason(facts, [load_pack("traffic_light")]).violations() == []
+
+
+def test_claimed_light_far_from_the_ego_path_governs_nothing() -> None:
+    # the ego drives past the junction 30 m to its side: the light the claim names is not its
+    scene = Scene(
+        profile_x(N, 20.0, 10.0),
+        np.full(N, 30.0),
+        light_claims={LABELS: light_claims(N, "green")},
+    )
+    facts = _facts(_with_lights(scene, _carla_light()))
+    assert facts["governed"] == []
+
+
+def test_claimed_light_governs_only_within_the_approach_limit() -> None:
+    scene = _queue_scene("green")
+    scene.ego_x_m = profile_x(N, -60.0, 10.0, stop_at_x_m=78.0)
+    facts = _facts(_with_lights(scene, _carla_light(volume=False)))
+    dists = [int(r[2]) for r in facts["governed"]]
+    assert dists and max(dists) <= 6000
+    first = min(int(r[0]) for r in facts["governed"])
+    assert first == 90  # x = 30: 60 m before the junction at 10 m/s from x = -60
+
+
+def test_light_junction_is_the_polygon_nearest_its_volume_or_pose() -> None:
+    tables = _with_lights(_queue_scene("green"), _carla_light())
+    assert light_junctions(tables.lights, tables.junctions) == {LIGHT_ID: 3}
+    tables = _with_lights(_queue_scene("green"), _carla_light(volume=False))
+    assert light_junctions(tables.lights, tables.junctions) == {LIGHT_ID: 3}
+
+
+def test_ray_distance_to_a_polygon() -> None:
+    square = np.array([[90.0, -10.0], [110.0, -10.0], [110.0, 10.0], [90.0, 10.0]])
+    x = np.array([50.0, 100.0, 50.0, 120.0])
+    y = np.array([0.0, 0.0, 30.0, 0.0])
+    d = ray_distance_m(x, y, np.zeros(4), square)
+    assert d[0] == pytest.approx(40.0) and d[1] == 0.0
+    assert np.isnan(d[2]) and np.isnan(d[3])
+
+
+def _approach(braking: bool) -> np.ndarray:
+    """x of an ego driving east at 10 m/s from x = 30 that (if braking) slows at 1.6 m/s^2
+    from 28 m before the stop line on, reaching it at about 3 m/s; it never stands and drives
+    on through the junction."""
+    x, v, out = 30.0, 10.0, []
+    for _ in range(N):
+        out.append(x)
+        if braking and STOP_LINE_X_M - 28.0 <= x < STOP_LINE_X_M:
+            v = max(v - 1.6 * 0.1, 3.0)
+        x += v * 0.1
+    return np.array(out)
+
+
+@pytest.mark.parametrize("braking", [True, False], ids=["braking", "cruising"])
+def test_claim_turning_green_before_the_crossing(braking: bool) -> None:
+    x = _approach(braking)
+    cross = int(np.argmax(x >= STOP_LINE_X_M))
+    turn = cross - 5  # the claim turns green half a second before the ego reaches the line
+    claims = light_claims(N, "red")
+    claims.loc[claims["frame"] >= turn, "state"] = "green"
+    scene = Scene(x, np.zeros(N), light_claims={LABELS: claims})
+    facts = _facts(scene.tables())
+    at_cross = {int(r[0]): str(r[2]) for r in facts["claim_at_crossing"]}
+    proceeds = {int(r[0]) for r in facts["ego_proceeds"]}
+    assert proceeds and set(at_cross) == proceeds
+    assert {at_cross[f] for f in proceeds if f < turn} == {"green"}
+    brakes = {int(r[0]) for r in facts["ego_brakes_before_crossing"]}
+    found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
+    if braking:
+        assert {f for f in proceeds if f < turn} <= brakes
+        assert found == set()  # the ego braked for the red, then went when it turned green
+    else:
+        assert brakes == set()
+        assert found and found <= set(range(turn))  # it never reacted to the claimed red
