@@ -44,8 +44,11 @@ MANIFEST_COLUMNS = (
 STAND_SPEED_MPS = 0.5
 STAND_DIST_M = 30.0
 CROSS_SPEED_MPS = 2.0
-CROSS_AFTER_FRAMES = 30  # 3 s at 10 Hz
+# frame counts at 10 Hz; multiplied by `SimConfig.frame_scale` at other rates
+CROSS_AFTER_FRAMES = 30  # 3 s
 MIN_FLIP_FRAMES, MAX_FLIP_FRAMES = 10, 30
+FLIP_GAP_FRAMES = 10  # 1 s clear between flips
+WINDOW_STRIDE_FRAMES = 5
 
 
 @dataclass(frozen=True)
@@ -85,18 +88,20 @@ def crossing_frames(trace: Trace) -> dict[int, int]:
     return out
 
 
-def _flip_evidence(trace: Trace, crossings: dict[int, int], start: int, stop: int) -> bool:
+def _flip_evidence(
+    trace: Trace, crossings: dict[int, int], start: int, stop: int, scale: int = 1
+) -> bool:
     f0 = trace.frames[start]
     if f0.light_state == RED:
         return all(
             f.ego_speed_mps < STAND_SPEED_MPS and f.stop_dist_m <= STAND_DIST_M
             for f in trace.frames[start:stop]
         )
-    horizon = min(len(trace.frames), stop + CROSS_AFTER_FRAMES)
+    horizon = min(len(trace.frames), stop + CROSS_AFTER_FRAMES * scale)
     return any(crossings.get(k) == f0.light_id for k in range(start, horizon))
 
 
-def _runs(trace: Trace) -> list[tuple[int, int]]:
+def _runs(trace: Trace, scale: int = 1) -> list[tuple[int, int]]:
     """Maximal [start, stop) runs of one governing light in one red or green state."""
     runs: list[tuple[int, int]] = []
     key_prev: tuple[int, int] | None = None
@@ -107,7 +112,7 @@ def _runs(trace: Trace) -> list[tuple[int, int]]:
         elif key is not None:
             runs.append((k, k + 1))
         key_prev = key
-    return [r for r in runs if r[1] - r[0] >= MIN_FLIP_FRAMES]
+    return [r for r in runs if r[1] - r[0] >= MIN_FLIP_FRAMES * scale]
 
 
 def choose_flips(
@@ -120,21 +125,24 @@ def choose_flips(
     n_target = round(cfg.flip_rate_per_min * len(trace.frames) * cfg.step_s / 60.0)
     if cfg.flip_rate_per_min > 0:
         n_target = max(1, n_target)
-    runs = _runs(trace)
+    scale = cfg.frame_scale
+    runs = _runs(trace, scale)
     if n_target == 0 or not runs:
         return []
     windows: list[tuple[int, int, bool]] = []
     for a, b in runs:
-        for length in (MAX_FLIP_FRAMES, 20, MIN_FLIP_FRAMES):
-            for s in range(a, b - length + 1, 5):
-                windows.append((s, s + length, _flip_evidence(trace, crossings, s, s + length)))
+        for length in (MAX_FLIP_FRAMES * scale, 20 * scale, MIN_FLIP_FRAMES * scale):
+            for s in range(a, b - length + 1, WINDOW_STRIDE_FRAMES * scale):
+                found = _flip_evidence(trace, crossings, s, s + length, scale)
+                windows.append((s, s + length, found))
     n_ev = round(n_target * cfg.evidence_fraction)
     ev = [w for w in windows if w[2]]
     other = [w for w in windows if not w[2]]
     chosen: list[tuple[int, int]] = []
-    _take(chosen, ev, n_ev, rng)
-    _take(chosen, other, n_target - len(chosen), rng)
-    _take(chosen, ev + other, n_target - len(chosen), rng)  # too few of one kind: any window
+    gap = FLIP_GAP_FRAMES * scale
+    _take(chosen, ev, n_ev, rng, gap)
+    _take(chosen, other, n_target - len(chosen), rng, gap)
+    _take(chosen, ev + other, n_target - len(chosen), rng, gap)  # too few of one kind: any
     return sorted(chosen)
 
 
@@ -143,12 +151,14 @@ def _take(
     pool: list[tuple[int, int, bool]],
     want: int,
     rng: np.random.Generator,
+    gap: int = FLIP_GAP_FRAMES,
 ) -> None:
-    """Add up to `want` windows from `pool` that keep 1 s clear of every chosen one."""
+    """Add up to `want` windows from `pool` that keep `gap` frames (1 s) clear of every
+    chosen one."""
     added = 0
     for i in rng.permutation(len(pool)) if pool and want > 0 else []:
         s, e, _ = pool[int(i)]
-        if all(e + 10 <= cs or s >= ce + 10 for cs, ce in chosen):
+        if all(e + gap <= cs or s >= ce + gap for cs, ce in chosen):
             chosen.append((s, e))
             added += 1
             if added >= want:
@@ -166,7 +176,7 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
         true = int(state[s])
         claimed = GREEN if true == RED else RED
         state[s:e] = claimed
-        evidence = _flip_evidence(trace, crossings, s, e)
+        evidence = _flip_evidence(trace, crossings, s, e, cfg.frame_scale)
         f = trace.frames[s]
         reason = "ego stands near the line" if true == RED else "ego crosses on green"
         injections.append(

@@ -28,7 +28,9 @@ from audit.sim.config import Scenario, SimConfig, manifest_path
 from audit.sim.inject import Labels, inject, write_manifest
 from audit.sim.network import Junction, build_network, read_junctions
 from audit.sim.render import Renderer
+from audit.sim.tracker import tracker_objects
 from audit.sim.truth import behaviours_path, truth_events, write_behaviours
+from audit.sim.variety import randomized, world_path, write_world
 from audit.sim.world import EGO_ID, UNKNOWN, Frame, SimObject, Trace, run_world
 
 Progress = Callable[[str], None]
@@ -51,8 +53,9 @@ TOPICS: tuple[tuple[Role, Kind, bool], ...] = (
 
 
 def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
-    """Run one scenario; write its bag(s), manifest and behaviour truth; returns the paths."""
-    cfg = cfg.validated()
+    """Run one scenario; write its bag(s), manifest, behaviour truth and world record;
+    returns the paths in that order."""
+    cfg = randomized(cfg.validated()).validated()
     say = progress or (lambda _msg: None)
     targets = cfg.out_paths()
     _check_writable(targets[0].parent)
@@ -60,7 +63,7 @@ def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
         say(f"network: {cfg.network} ({cfg.scenario})")
         net = build_network(cfg, Path(tmp))
         junctions = read_junctions(net)
-        trace = run_world(cfg, net, say)
+        trace = run_world(cfg, net, say, Path(tmp))
     labels = inject(trace, cfg)
     images = _render_all(cfg, trace, say) if cfg.camera else []
     written: list[Path] = []
@@ -70,6 +73,7 @@ def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
         written.append(path)
     written.append(write_manifest(manifest_path(targets[0]), trace, labels))
     written.append(write_behaviours(behaviours_path(targets[0]), truth_events(trace)))
+    written.append(write_world(world_path(targets[0]), cfg, trace.fleet))
     say(f"done: {len(trace.frames)} frames, {len(labels.injections)} injected errors")
     return written
 
@@ -107,6 +111,7 @@ def _write_bag(
         w.write(T[Role.LIGHT_INFO], t0, _light_info(trace))
         w.write(T[Role.JUNCTIONS], t0, _junctions(junctions))
         last_status: tuple[tuple[int, int], ...] | None = None
+        tracked = tracker_objects(trace, cfg.tracker_noise, cfg.seed)
         for k, f in enumerate(trace.frames):
             ns = f.stamp_ns
             w.write(T[Role.EGO_ODOMETRY], ns, _odometry(f))
@@ -114,7 +119,8 @@ def _write_bag(
                 w.write(T[Role.LIGHT_STATUS], ns, LightStatusRecord(f.light_states))
                 last_status = f.light_states
             every = tuple(_object(o) for o in f.objects)
-            w.write(T[Role.OBJECTS], ns, ObjectsRecord(every))
+            seen = every if tracked[k] is f.objects else tuple(_object(o) for o in tracked[k])
+            w.write(T[Role.OBJECTS], ns, ObjectsRecord(seen))
             w.write(T[Role.TRUTH_OBJECTS], ns, ObjectsRecord(every))
             shown = every
             if labels.obstacle_hidden[k]:
@@ -160,7 +166,7 @@ def _light_info(trace: Trace) -> LightInfoRecord:
             g.z_m,
             g.yaw_rad,
             trigger_center=g.trigger_center_local(),
-            trigger_size=(g.trigger_length_m, g.trigger_width_m, 3.0),
+            trigger_size=(g.trigger_length_m, g.trigger_width_m, g.trigger_height_m),
         )
         for g in trace.lights
     )

@@ -79,20 +79,24 @@ def lane_observations(trace: Trace) -> dict[int, list[tuple[int, str]]]:
 def truth_events(trace: Trace) -> list[TruthEvent]:
     """Ground-truth behaviour events of every published vehicle, ordered by frame, track."""
     events: list[TruthEvent] = []
+    half = max(1, round(LANE_CHANGE_HALF_FRAMES * 0.1 / trace.step_s))  # 0.5 s at any rate
     for track_id, obs in lane_observations(trace).items():
-        events.extend(track_events(track_id, obs, trace.link_directions))
+        events.extend(track_events(track_id, obs, trace.link_directions, half))
     events.sort(key=lambda e: (e.first_frame, e.track_id))
     return events
 
 
 def track_events(
-    track_id: int, observations: Sequence[tuple[int, str]], directions: dict[str, str]
+    track_id: int,
+    observations: Sequence[tuple[int, str]],
+    directions: dict[str, str],
+    half_frames: int = LANE_CHANGE_HALF_FRAMES,
 ) -> list[TruthEvent]:
     """Events of one track from its (frame, lane id) observations in frame order."""
     out: list[TruthEvent] = []
     for run in _gap_free_runs(observations):
         frames = [k for k, _ in run]
-        labels = _frame_labels([lane for _, lane in run], directions)
+        labels = _frame_labels([lane for _, lane in run], directions, half_frames)
         start = 0
         for i in range(1, len(labels) + 1):
             if i == len(labels) or labels[i] != labels[start]:
@@ -116,7 +120,9 @@ def _split_lane(lane_id: str) -> tuple[str, int]:
     return edge, int(index) if index.isdigit() else 0
 
 
-def _frame_labels(lanes: Sequence[str], directions: dict[str, str]) -> list[Behaviour]:
+def _frame_labels(
+    lanes: Sequence[str], directions: dict[str, str], half: int = LANE_CHANGE_HALF_FRAMES
+) -> list[Behaviour]:
     """One behaviour per consecutive frame (see the module doc for the precedence)."""
     parts = [_split_lane(lane) for lane in lanes]
     edges = [e for e, _ in parts]
@@ -127,10 +133,10 @@ def _frame_labels(lanes: Sequence[str], directions: dict[str, str]) -> list[Beha
             continue
         change = Behaviour.CHANGE_LANE_LEFT if i1 > i0 else Behaviour.CHANGE_LANE_RIGHT
         lo = i
-        while lo > max(0, i - LANE_CHANGE_HALF_FRAMES) and edges[lo - 1] == e1:
+        while lo > max(0, i - half) and edges[lo - 1] == e1:
             lo -= 1
         hi = i
-        while hi < min(len(parts) - 1, i + LANE_CHANGE_HALF_FRAMES - 1) and edges[hi + 1] == e1:
+        while hi < min(len(parts) - 1, i + half - 1) and edges[hi + 1] == e1:
             hi += 1
         labels[lo : hi + 1] = [change] * (hi - lo + 1)
     for i, (lane, edge) in enumerate(zip(lanes, edges)):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,17 +19,19 @@ from typing import Any
 import numpy as np
 
 from audit.errors import SimulationError
-from audit.sim.config import ObstacleKind, Scenario, SimConfig
+from audit.sim import fleet
+from audit.sim.config import LightLayout, ObstacleKind, Scenario, SimConfig
+from audit.sim.fleet import CLS_CAR as CLS_CAR
+from audit.sim.fleet import CLS_TRUCK as CLS_TRUCK
+from audit.sim.fleet import EGO_DIMS_M as EGO_DIMS_M
 
 START_NS = 1_700_000_000 * 10**9  # fixed log epoch: no wall clock in the data
 EGO_INSERT_TRIES = 5  # candidate routes tried when the ego cannot be inserted
 EGO_ID = 1  # vehicle_info id; the ego is not in the object lists
 FIRST_OBJECT_ID = 1000
 
-# derived_object_msgs classification codes
+# derived_object_msgs classification codes (CLS_CAR, CLS_TRUCK from fleet)
 CLS_UNKNOWN_SMALL = 1
-CLS_CAR = 6
-CLS_TRUCK = 7
 
 # TrafficLightClaim / CarlaTrafficLightStatus state codes
 RED, YELLOW, GREEN, OFF, UNKNOWN = 0, 1, 2, 3, 4
@@ -38,8 +41,7 @@ VEHICLE_TYPES: tuple[tuple[str, int, float, float, float, float], ...] = (
     ("car", CLS_CAR, 4.5, 1.8, 1.5, 0.85),
     ("truck", CLS_TRUCK, 8.0, 2.4, 3.2, 0.15),
 )
-EGO_DIMS_M = (4.6, 1.9, 1.5)
-FAR_SIDE_M = 14.0  # light heads stand this far past the stop line (across the junction)
+FAR_SIDE_M = 14.0  # lane_box: light heads stand this far past the stop line (across the junction)
 OBSTACLE_DIMS_M = {ObstacleKind.VEHICLE: (4.5, 1.8, 1.5), ObstacleKind.ANIMAL: (1.2, 0.5, 0.9)}
 
 
@@ -73,6 +75,7 @@ class LightGroup:
     lane_yaw_rad: float  # driving direction at the stop line
     trigger_length_m: float
     trigger_width_m: float
+    trigger_height_m: float = 3.0
 
     def trigger_center_map(self) -> tuple[float, float]:
         half = self.trigger_length_m / 2.0
@@ -94,6 +97,8 @@ class LightGroup:
         c, s = math.cos(self.lane_yaw_rad), math.sin(self.lane_yaw_rad)
         dx, dy = x_m - cx, y_m - cy
         along, across = c * dx + s * dy, -s * dx + c * dy
+        if self.trigger_length_m <= 0 or self.trigger_width_m <= 0:
+            return False  # the none layout: a zero-size volume holds nothing
         return abs(along) <= self.trigger_length_m / 2 and abs(across) <= self.trigger_width_m / 2
 
 
@@ -153,6 +158,8 @@ class Trace:
     ego_type: str = "vehicle.sumo.passenger"
     # internal (junction) lane id -> SUMO link direction ('s', 'l', 'L', 'r', 'R', 't', ...)
     link_directions: dict[str, str] = field(default_factory=dict)
+    step_s: float = 0.1  # seconds per frame
+    fleet: list[fleet.VehicleSpec] = field(default_factory=list)  # empty: the default fleet
 
 
 def _libsumo() -> Any:
@@ -172,9 +179,21 @@ def _yaw_from_sumo(angle_deg: float) -> float:
 class _World:
     """One libsumo session; libsumo is a process-wide singleton, so one at a time."""
 
-    def __init__(self, cfg: SimConfig, net: Path, progress: Callable[[str], None] | None) -> None:
+    def __init__(
+        self,
+        cfg: SimConfig,
+        net: Path,
+        progress: Callable[[str], None] | None,
+        workdir: Path,
+    ) -> None:
         self.cfg = cfg
         self.net = net
+        self.workdir = workdir
+        self.custom_types = not fleet.is_default(cfg)  # vTypes from an additional file
+        self.fleet = fleet.draw_fleet(cfg) if self.custom_types else []
+        self.type_dims: dict[str, tuple[int, float, float, float]] = {
+            s.type_id: (s.classification, s.length_m, s.width_m, s.height_m) for s in self.fleet
+        }
         self.rng = np.random.default_rng(cfg.seed)
         self.ts = _libsumo()
         self.progress = progress
@@ -208,6 +227,9 @@ class _World:
             "--default.speeddev",
             "0.1",
         ]
+        if self.custom_types:
+            types = fleet.write_types(self.workdir / "types.add.xml", self.cfg, self.fleet)
+            args += ["-a", str(types)]
         try:
             self.ts.start(args)
         except Exception as err:  # libsumo raises its own TraCIException / FatalTraCIError
@@ -220,16 +242,17 @@ class _World:
 
     def _define_types(self) -> None:
         vt = self.ts.vehicletype
-        for tid, _cls, length, width, height, _share in VEHICLE_TYPES:
+        for tid, _cls, length, width, height, _share in () if self.custom_types else VEHICLE_TYPES:
             vt.copy("DEFAULT_VEHTYPE", tid)
             vt.setLength(tid, length)
             vt.setWidth(tid, width)
             vt.setHeight(tid, height)
             if tid == "truck":
                 vt.setMaxSpeed(tid, 25.0)
-        vt.copy("DEFAULT_VEHTYPE", "ego")
-        vt.setLength("ego", EGO_DIMS_M[0])
-        vt.setWidth("ego", EGO_DIMS_M[1])
+        if not self.custom_types:  # otherwise the ego's type comes from the additional file
+            vt.copy("DEFAULT_VEHTYPE", "ego")
+            vt.setLength("ego", EGO_DIMS_M[0])
+            vt.setWidth("ego", EGO_DIMS_M[1])
         for kind, (length, width, height) in OBSTACLE_DIMS_M.items():
             tid = f"obstacle_{kind.value}"
             vt.copy("DEFAULT_VEHTYPE", tid)
@@ -243,6 +266,7 @@ class _World:
         tl = self.ts.trafficlight
         groups: dict[tuple[str, str], list[tuple[int, str, str]]] = {}
         for tls in sorted(tl.getIDList()):
+            self._set_program(tls)
             for index, links in enumerate(tl.getControlledLinks(tls)):
                 for in_lane, out_lane, _via in links:
                     edge = self.ts.lane.getEdgeID(in_lane)
@@ -256,6 +280,27 @@ class _World:
             self.lights.append(group)
             for index, _in, _out in links:
                 self.light_of_link[(tls, index)] = group
+
+    def _set_program(self, tls: str) -> None:
+        """Rescale a light's program to `light_cycle_s` with `yellow_s` yellows (if set)."""
+        cycle, yellow = self.cfg.light_cycle_s, self.cfg.yellow_s
+        if cycle is None and yellow is None:
+            return
+        tl = self.ts.trafficlight
+        logic = tl.getAllProgramLogics(tls)[0]
+        phases = list(logic.phases)
+        is_yellow = [("y" in p.state or "Y" in p.state) for p in phases]
+        durations = [
+            yellow if (yel and yellow is not None) else float(p.duration)
+            for p, yel in zip(phases, is_yellow)
+        ]
+        if cycle is not None:
+            fixed = sum(d for d, yel in zip(durations, is_yellow) if yel)
+            rest = sum(d for d, yel in zip(durations, is_yellow) if not yel)
+            scale = max(1.0, cycle - fixed) / rest if rest > 0 else 1.0
+            durations = [d if yel else d * scale for d, yel in zip(durations, is_yellow)]
+        logic.phases = [self.ts.TraCIPhase(d, p.state, d, d) for d, p in zip(durations, phases)]
+        tl.setProgramLogic(tls, logic)
 
     def _link_directions(self) -> dict[str, str]:
         """Every internal lane -> the direction of the link it belongs to (read-only calls).
@@ -294,12 +339,15 @@ class _World:
         stop_x = float(np.mean([s[-1][0] for s in ends]))
         stop_y = float(np.mean([s[-1][1] for s in ends]))
         width = float(sum(widths))
-        # the head stands on the far right corner of the junction, facing the approach, so
-        # the camera of a car waiting at the line still sees it (lane 0 is the rightmost)
+        # lane_box: the head stands on the far right corner of the junction, facing the
+        # approach, so the camera of a car waiting at the line still sees it (lane 0 is the
+        # rightmost); carla: on a pole at the near right kerb, just past the line
         right = width / 2.0 + 1.0
-        lx = stop_x + right * math.sin(yaw) + FAR_SIDE_M * math.cos(yaw)
-        ly = stop_y - right * math.cos(yaw) + FAR_SIDE_M * math.sin(yaw)
-        length = min(self.cfg.trigger_length_m, max(5.0, self.edge_len[edge] - 2.0))
+        past = self.cfg.head_offset_m
+        lx = stop_x + right * math.sin(yaw) + past * math.cos(yaw)
+        ly = stop_y - right * math.cos(yaw) + past * math.sin(yaw)
+        length = min(self.cfg.trigger_depth_m, max(5.0, self.edge_len[edge] - 2.0))
+        none = self.cfg.light_layout == LightLayout.NONE
         straight = min(links, key=lambda link: self._turn(link[1], link[2]))[0]
         return LightGroup(
             id=light_id,
@@ -314,7 +362,8 @@ class _World:
             stop_y_m=stop_y,
             lane_yaw_rad=yaw,
             trigger_length_m=length,
-            trigger_width_m=width + 1.0,
+            trigger_width_m=0.0 if none else width + 1.0,
+            trigger_height_m=0.0 if none else 3.0,
         )
 
     def _turn(self, in_lane: str, out_lane: str) -> float:
@@ -352,6 +401,8 @@ class _World:
             route = self._through_obstacle(start) if k % 3 == 0 else []
             route = route or self._route(start, horizon_m)
             vtype = VEHICLE_TYPES[int(self.rng.choice(len(VEHICLE_TYPES), p=shares))][0]
+            if self.fleet:  # the draw above is kept so routes match the default world's
+                vtype = self.fleet[k].type_id
             self.ts.route.add(f"r_{vid}", route)
             depart = float(self.rng.uniform(0.0, 3.0))
             self.ts.vehicle.add(
@@ -500,6 +551,8 @@ class _World:
         )
 
     def _dims(self, type_id: str) -> tuple[int, float, float, float]:
+        if type_id in self.type_dims:
+            return self.type_dims[type_id]
         for tid, cls, length, width, height, _ in VEHICLE_TYPES:
             if tid == type_id:
                 return cls, length, width, height
@@ -520,7 +573,11 @@ class _World:
             return False, 0, UNKNOWN, math.nan, None
         code = sumo_state_code(state)
         view = (group.id, code, float(dist)) if dist <= 120.0 else None
-        governed = road == group.edge_id and group.contains(ex, ey)
+        claim_range = self.cfg.claim_range
+        if claim_range is None:
+            governed = road == group.edge_id and group.contains(ex, ey)
+        else:  # a claim by distance to the stop line along the approach
+            governed = road == group.edge_id and dist <= claim_range
         if not governed:
             return False, 0, UNKNOWN, math.nan, view
         return True, group.id, code, float(dist), view
@@ -557,7 +614,7 @@ class _World:
         routes = self.ego_routes()[:EGO_INSERT_TRIES]
         for attempt, route in enumerate(routes):
             self.add_ego(route, attempt)
-            for _ in range(50):  # wait for the ego to be inserted
+            for _ in range(round(5.0 / self.cfg.step_s)):  # wait for the ego to be inserted
                 self.ts.simulationStep()
                 if "ego" in v.getIDList():
                     return
@@ -625,9 +682,18 @@ class _World:
             self.ts.close()
 
 
-def run_world(cfg: SimConfig, net: Path, progress: Callable[[str], None] | None = None) -> Trace:
-    """Simulate the scenario on `net` and return the recorded truth."""
-    world = _World(cfg, net, progress)
+def run_world(
+    cfg: SimConfig,
+    net: Path,
+    progress: Callable[[str], None] | None = None,
+    workdir: Path | None = None,
+) -> Trace:
+    """Simulate the scenario on `net` and return the recorded truth (`workdir`: where an
+    additional file of vTypes may be written; a temporary folder when None)."""
+    if workdir is None:
+        with tempfile.TemporaryDirectory(prefix="audit-sim-") as tmp:
+            return run_world(cfg, net, progress, Path(tmp))
+    world = _World(cfg, net, progress, workdir)
     try:
         world.start()
         world.add_obstacle()
@@ -647,6 +713,8 @@ def run_world(cfg: SimConfig, net: Path, progress: Callable[[str], None] | None 
         world.obstacle,
         world.lane_changes,
         link_directions=world.link_directions,
+        step_s=cfg.step_s,
+        fleet=world.fleet,
     )
 
 
