@@ -198,14 +198,28 @@ SIGNALS: dict[str, Predicate] = {
         Predicate(
             "ego_brakes_before_crossing",
             ("F",),
-            "the ego proceeds at F and brakes (its speed falls over a second) somewhere between "
-            "F and its crossing of the stop line",
+            "the ego proceeds at F and, somewhere between F and its crossing of the stop line, "
+            "brakes for the line (its deceleration over the next half second would stop it "
+            "before the line)",
         ),
         Predicate(
             "region_observed",
             ("F", "C"),
             "the far end of the region ahead of lane-change cluster C lies within the ego's "
             "object range at F: a claim stream could have seen an obstacle there",
+        ),
+        Predicate(
+            "swerve_same_lane",
+            ("C", "Members"),
+            "Members vehicles of lane-change cluster C left the same lane (the vacated band: "
+            "the members' median lateral before their change, +- a lane half width)",
+        ),
+        Predicate(
+            "swerve_lane_used",
+            ("C", "V"),
+            "vehicle V drove on, moving, through the lane that lane-change cluster C's "
+            "members left, from where the last of them left it to a little past that place "
+            "(the lane is open there)",
         ),
     )
 }

@@ -111,14 +111,14 @@ def test_ray_distance_to_a_polygon() -> None:
 
 
 def _approach(braking: bool) -> np.ndarray:
-    """x of an ego driving east at 10 m/s from x = 30 that (if braking) slows at 1.6 m/s^2
-    from 28 m before the stop line on, reaching it at about 3 m/s; it never stands and drives
-    on through the junction."""
+    """x of an ego driving east at 10 m/s from x = 30 that (if braking) brakes at 2 m/s^2 from
+    28 m before the stop line (on course to stand 3 m before it) until 5 m before it, at about
+    3 m/s, where the light turns; it never stands and drives on through the junction."""
     x, v, out = 30.0, 10.0, []
     for _ in range(N):
         out.append(x)
-        if braking and STOP_LINE_X_M - 28.0 <= x < STOP_LINE_X_M:
-            v = max(v - 1.6 * 0.1, 3.0)
+        if braking and STOP_LINE_X_M - 28.0 <= x < STOP_LINE_X_M - 5.0:
+            v = max(v - 2.0 * 0.1, 1.0)
         x += v * 0.1
     return np.array(out)
 
@@ -126,8 +126,8 @@ def _approach(braking: bool) -> np.ndarray:
 @pytest.mark.parametrize("braking", [True, False], ids=["braking", "cruising"])
 def test_claim_turning_green_before_the_crossing(braking: bool) -> None:
     x = _approach(braking)
-    cross = int(np.argmax(x >= STOP_LINE_X_M))
-    turn = cross - 5  # the claim turns green half a second before the ego reaches the line
+    # the claim turns green 5 m before the line, where the braking ego stops braking
+    turn = int(np.argmax(x >= STOP_LINE_X_M - 5.0))
     claims = light_claims(N, "red")
     claims.loc[claims["frame"] >= turn, "state"] = "green"
     scene = Scene(x, np.zeros(N), light_claims={LABELS: claims})
@@ -139,7 +139,8 @@ def test_claim_turning_green_before_the_crossing(braking: bool) -> None:
     brakes = {int(r[0]) for r in facts["ego_brakes_before_crossing"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     if braking:
-        assert {f for f in proceeds if f < turn} <= brakes
+        # up to the claim's settle time before the turn (ab_turning covers those frames)
+        assert {f for f in proceeds if f < turn - 5} <= brakes
         assert found == set()  # the ego braked for the red, then went when it turned green
     else:
         assert brakes == set()

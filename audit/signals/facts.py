@@ -29,9 +29,9 @@ Choices the predicate docs leave open, fixed here:
   `region_observed` and `ego_in_cluster`) stay active `obstacle_hold_s` after their last
   event: whatever the traffic avoided is still there after the last car swerved, and the ego
   often comes within sensor range of it only then.
-- `region_observed`: the far end of the region ahead (`region_ahead_m` past the cluster's
-  box) lies within `object_range_m` of the ego; before that no claim stream could be
-  expected to hold the obstacle.
+- The obstacle facts (`lane_change_cluster`, `claimed_object_ahead`, `region_observed`,
+  `ego_in_cluster`, `swerve_same_lane`, `swerve_lane_used`) and their region come from
+  `audit.signals.obstacle_facts` (see its doc).
 - Cluster facts without a frame (`cluster_junction_dist`) are emitted for every cluster
   whatever `frames` says.
 """
@@ -55,6 +55,9 @@ from audit.signals.geometry import (
     wrap_rad,
 )
 from audit.signals.governing import STOP_LINE_OVERSHOOT_M, governing_light
+from audit.signals.obstacle_facts import cluster_frames as _cluster_frames
+from audit.signals.obstacle_facts import obstacle_facts
+from audit.signals.obstacle_facts import region_corners as region_corners
 from audit.signals.tracks import (
     BLOCKER_CLASSES,
     VEHICLE_CLASSES,
@@ -69,8 +72,8 @@ from datalog.vocab import SIGNALS, Behaviour
 
 Row = tuple[int | str, ...]
 STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
+BRAKE_WINDOW_S = 0.5  # ego_brakes_before_crossing: deceleration measured over this window
 JUNCTION_PROBE_PAST_LINE_M = 3.0
-LANE_CHANGES = (Behaviour.CHANGE_LANE_LEFT.value, Behaviour.CHANGE_LANE_RIGHT.value)
 THROUGH_JUNCTION = (
     Behaviour.STRAIGHT.value,
     Behaviour.TURN_LEFT.value,
@@ -113,9 +116,9 @@ def build_facts(
     """Rows for every predicate of SIGNALS (an empty list where none holds).
 
     `frames` restricts the frame-level facts to those frames (uncertainty-invoked reasoning).
-    `events` is accepted for the seam's sake; everything needed is in `clusters`.
+    `events` give the obstacle facts where each lane change started and ended
+    (`audit.signals.obstacle_facts`).
     """
-    del events  # the clusters carry what the facts need from the events
     sc = cfg.signals
     period_s = frame_period_s(tables)
     selected = _selected(tables.n_frames, frames)
@@ -135,7 +138,7 @@ def build_facts(
     facts["ego_proceeds"] = _ego_proceeds(ego, proceeds, selected)
     facts["claim_at_crossing"] = _claim_at_crossing(tables, cross, selected)
     facts["ego_brakes_before_crossing"] = _ego_brakes_before_crossing(
-        _braking(ego, period_s), cross, selected
+        ego, cross, period_s, selected
     )
     facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
@@ -146,15 +149,12 @@ def build_facts(
     facts["cross_moving"] = _cross_moving(near, ego, tables, sc)
     facts["cross_flow"] = _cross_flow(clusters, ego, sc, selected)
     hold = frames_for(sc.obstacle_hold_s, period_s)
-    facts["lane_change_cluster"] = _lane_change_clusters(clusters, selected, hold)
     facts["cluster_junction_dist"] = [
         (int(c), _cm(d))
         for c, d in zip(clusters["cluster_id"], clusters["junction_dist_m"])
         if np.isfinite(d)
     ]
-    facts["claimed_object_ahead"] = _claimed_objects_ahead(tables, clusters, sc, selected, hold)
-    facts["region_observed"] = _regions_observed(ego, clusters, sc, selected, hold)
-    facts["ego_in_cluster"] = _ego_in_cluster(clusters, selected, hold)
+    facts.update(obstacle_facts(tables, events, clusters, sc, selected, hold, (ego.x_m, ego.y_m)))
     return facts
 
 
@@ -259,13 +259,28 @@ def _braking(ego: _Ego, period_s: float) -> np.ndarray:
 
 
 def _ego_brakes_before_crossing(
-    braking: np.ndarray, cross: np.ndarray, selected: np.ndarray
+    ego: _Ego, cross: np.ndarray, period_s: float, selected: np.ndarray
 ) -> list[Row]:
-    """(F,): the ego proceeds at F and brakes at some frame between F and its crossing."""
-    frames = np.arange(len(cross))
-    brakes = np.r_[0, np.cumsum(braking)]
+    """(F,): the ego proceeds at F and, somewhere between F and its crossing, brakes for the
+    line: its deceleration over the next half second would bring it to a stand before the
+    stop line (v^2 / 2a within the distance left). Slowing a little on the way, for a lead or
+    a turn, is not braking for a red."""
+    n = len(cross)
+    frames = np.arange(n)
+    # the strongest mean deceleration from F over 2 frames up to BRAKE_WINDOW_S: a longer
+    # window runs into the moment the driver lets go again when the light changes
+    decel = np.zeros(n)
+    for k in range(2, max(2, frames_for(BRAKE_WINDOW_S, period_s)) + 1):
+        later = ego.speed_mps[np.minimum(frames + k, n - 1)]
+        decel = np.maximum(decel, (ego.speed_mps - later) / (k * period_s))
+    braking = decel >= STOPPING_MIN_DECEL_MPS2
+    room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stops_in = ego.speed_mps**2 / (2.0 * decel)
+        for_line = braking & (room > 0.0) & (stops_in <= room)
+    count = np.r_[0, np.cumsum(for_line)]
     ok = selected & (cross >= 0)
-    ok[ok] = brakes[cross[ok] + 1] - brakes[frames[ok]] > 0
+    ok[ok] = count[cross[ok] + 1] - count[frames[ok]] > 0
     return _rows(np.flatnonzero(ok))
 
 
@@ -477,13 +492,6 @@ def _cross_moving(near: pd.DataFrame, ego: _Ego, tables: LogTables, sc: SignalCo
 # --- clusters --------------------------------------------------------------------------------
 
 
-def _cluster_frames(cluster: pd.Series, selected: np.ndarray) -> np.ndarray:
-    lo = max(int(cluster["first_frame"]), 0)
-    hi = min(int(cluster["last_frame"]), len(selected) - 1)
-    frames = np.arange(lo, hi + 1, dtype=np.int64)
-    return frames[selected[frames]] if len(frames) else frames
-
-
 def _cross_flow(
     clusters: pd.DataFrame, ego: _Ego, sc: SignalConfig, selected: np.ndarray
 ) -> list[Row]:
@@ -498,132 +506,6 @@ def _cross_flow(
         ]
         out += [(int(x), int(cluster["cluster_id"]), int(cluster["members"])) for x in f]
     return out
-
-
-def _held_frames(cluster: pd.Series, selected: np.ndarray, hold: int) -> np.ndarray:
-    """A lane-change cluster's frames, held `hold` frames past its last event: whatever the
-    traffic avoided is still there after the last car has swerved."""
-    return _cluster_frames(_held(cluster, hold), selected)
-
-
-def _held(cluster: pd.Series, hold: int) -> pd.Series:
-    """The cluster with its frame range extended `hold` frames past its last event."""
-    held = cluster.copy()
-    held["last_frame"] = int(cluster["last_frame"]) + hold
-    return held
-
-
-def _lane_change_clusters(clusters: pd.DataFrame, selected: np.ndarray, hold: int) -> list[Row]:
-    out: list[Row] = []
-    for _, cluster in clusters[clusters["behaviour"].isin(LANE_CHANGES)].iterrows():
-        c, b, m = int(cluster["cluster_id"]), str(cluster["behaviour"]), int(cluster["members"])
-        out += [(int(f), c, b, m) for f in _held_frames(cluster, selected, hold)]
-    return out
-
-
-def _ego_in_cluster(clusters: pd.DataFrame, selected: np.ndarray, hold: int) -> list[Row]:
-    out: list[Row] = []
-    # lane-follow clusters chain along every road the ego drives and mean nothing to a rule
-    mine = clusters["ego_member"] & (clusters["behaviour"] != Behaviour.LANE_FOLLOW.value)
-    for _, cluster in clusters[mine].iterrows():
-        c = int(cluster["cluster_id"])
-        held = hold if cluster["behaviour"] in LANE_CHANGES else 0
-        out += [(int(f), c) for f in _held_frames(cluster, selected, held)]
-    return out
-
-
-def _claimed_objects_ahead(
-    tables: LogTables, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray, hold: int
-) -> list[Row]:
-    out: list[Row] = []
-    lane_changes = clusters[clusters["behaviour"].isin(LANE_CHANGES)]
-    for source, claims in tables.object_claims.items():
-        if claims.empty or lane_changes.empty:
-            continue
-        obstacle = claims[
-            (claims["speed_mps"] < sc.stop_speed_mps)
-            | claims["classification"].isin(BLOCKER_CLASSES)
-        ]
-        for _, cluster in lane_changes.iterrows():
-            out += _objects_in_region(obstacle, _held(cluster, hold), sc, selected, str(source))
-    return out
-
-
-def _box_in_travel_frame(cluster: pd.Series) -> tuple[float, np.ndarray, np.ndarray]:
-    """The cluster's heading and its location box's 4 corners (along, lateral) in that
-    heading's frame."""
-    heading = float(cluster["heading_rad"])
-    corners_x = np.array([cluster["min_x_m"], cluster["max_x_m"]] * 2, dtype=np.float64)
-    corners_y = np.array([cluster["min_y_m"]] * 2 + [cluster["max_y_m"]] * 2, dtype=np.float64)
-    along, lat = to_local(corners_x, corners_y, np.full(4, heading))
-    return heading, along, lat
-
-
-def region_corners(cluster: pd.Series, sc: SignalConfig) -> np.ndarray:
-    """(4, 2) map-frame corners of the region ahead of a lane-change cluster: its location
-    box, extended `region_ahead_m` along its travel direction and `region_margin_m` sideways
-    (the region `claimed_object_ahead` searches)."""
-    heading, along, lat = _box_in_travel_frame(cluster)
-    a0, a1 = float(along.min()), float(along.max()) + sc.region_ahead_m
-    l0, l1 = float(lat.min()) - sc.region_margin_m, float(lat.max()) + sc.region_margin_m
-    a = np.array([a0, a1, a1, a0])
-    b = np.array([l0, l0, l1, l1])
-    c, s_ = np.cos(heading), np.sin(heading)
-    return np.stack([a * c - b * s_, a * s_ + b * c], axis=1)
-
-
-def _region_far_end(cluster: pd.Series, sc: SignalConfig) -> tuple[float, float]:
-    """Map point at the far end of the region ahead of a cluster, on its centre line."""
-    heading, along, lat = _box_in_travel_frame(cluster)
-    a, b = float(along.max()) + sc.region_ahead_m, float(lat.mean())
-    return (
-        a * np.cos(heading) - b * np.sin(heading),
-        a * np.sin(heading) + b * np.cos(heading),
-    )
-
-
-def _regions_observed(
-    ego: _Ego, clusters: pd.DataFrame, sc: SignalConfig, selected: np.ndarray, hold: int
-) -> list[Row]:
-    """(F, C): the far end of C's region ahead is within the ego's object range at F."""
-    out: list[Row] = []
-    for _, cluster in clusters[clusters["behaviour"].isin(LANE_CHANGES)].iterrows():
-        f = _held_frames(cluster, selected, hold)
-        if len(f) == 0:
-            continue
-        fx, fy = _region_far_end(cluster, sc)
-        seen = np.hypot(ego.x_m[f] - fx, ego.y_m[f] - fy) <= sc.object_range_m
-        c = int(cluster["cluster_id"])
-        out += [(int(x), c) for x in np.asarray(f)[seen]]
-    return out
-
-
-def _objects_in_region(
-    claims: pd.DataFrame, cluster: pd.Series, sc: SignalConfig, selected: np.ndarray, source: str
-) -> list[Row]:
-    """Claimed objects in the region ahead of a cluster, in the cluster's travel frame."""
-    f = claims["frame"].to_numpy(np.int64)
-    in_range = (f >= cluster["first_frame"]) & (f <= cluster["last_frame"])
-    in_range[in_range] = selected[f[in_range]]
-    rows = claims[in_range]
-    heading, box_along, box_lat = _box_in_travel_frame(cluster)
-    along, lat = to_local(
-        rows["x_m"].to_numpy(np.float64),
-        rows["y_m"].to_numpy(np.float64),
-        np.full(len(rows), heading),
-    )
-    inside = (
-        (along >= box_along.min())
-        & (along <= box_along.max() + sc.region_ahead_m)
-        & (lat >= box_lat.min() - sc.region_margin_m)
-        & (lat <= box_lat.max() + sc.region_margin_m)
-    )
-    hit = rows[inside]
-    c = int(cluster["cluster_id"])
-    return [
-        (int(fr), source, c, int(o))
-        for fr, o in zip(hit["frame"].to_numpy(np.int64), hit["track_id"].to_numpy(np.int64))
-    ]
 
 
 # --- claims ----------------------------------------------------------------------------------
