@@ -55,6 +55,9 @@ class SignalConfig:
     wait_dist_m: float = 60.0  # ego_waiting: stop line at most this far ahead
     # a light a claim names governs the ego up to this much travel before its junction
     approach_max_m: float = 60.0
+    # the hardest braking a driver is expected to use to stop for a light that turns red;
+    # nearer the line than v^2 / 2a it goes on (the dilemma zone), so the red is no evidence
+    max_stop_decel_mps2: float = 5.0
     lane_half_width_m: float = 1.6  # lateral offset that still counts as the ego's lane
     lead_max_dist_m: float = 60.0
     cross_min_angle_deg: float = 50.0  # heading difference that makes traffic "cross"
@@ -76,6 +79,23 @@ class SignalConfig:
     obstacle_hold_s: float = (
         10.0  # a lane-change cluster stays active this long after its last event
     )
+    # --- obstacle: smoothed tracks and the swerve signature ---
+    # Gaussian sigma of the per-segment smoothing of track x, y and heading before lane
+    # changes are looked for: tracker jitter (decimetres, degrees) is far faster than a lane
+    # change (seconds)
+    track_smooth_s: float = 0.5
+    # hysteresis of a lane change: the track held its line this long before it, and the new
+    # offset of at least lane_change_min_m still holds this long after the window
+    lane_change_hold_s: float = 1.0
+    # ... over which a track keeps to its line while it strays less than this from it
+    lane_keep_tolerance_m: float = 0.5
+    # through traffic: a moving vehicle that stays in the lane the cluster left this far past
+    # the farthest point where a swerving vehicle left it drove through where an obstacle
+    # would stand (the lane is open: a keep-right or an overtaking, not an avoidance)
+    swerve_pass_m: float = 30.0
+    # the obstacle search region runs along the vacated lane from the cluster's box to where
+    # traffic re-enters that lane past the last swerve, or at most this far past the box
+    region_max_m: float = 300.0
 
 
 @dataclass(frozen=True)

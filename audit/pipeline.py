@@ -188,7 +188,7 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     verdicts = frame_verdicts(derivations, facts, stamps)
     clock.lap("findings")
 
-    scenes = _scenes(tables, findings, cfg, s.clusters) if cfg.report.birdseye else {}
+    scenes = _scenes(tables, findings, cfg, s.clusters, s.events) if cfg.report.birdseye else {}
     clock.lap("scenes")
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
@@ -454,11 +454,21 @@ def _frames_to_reason(
 
 
 def _scenes(
-    tables: LogTables, findings: Sequence[Finding], cfg: AuditConfig, clusters: pd.DataFrame
+    tables: LogTables,
+    findings: Sequence[Finding],
+    cfg: AuditConfig,
+    clusters: pd.DataFrame,
+    events: pd.DataFrame,
 ) -> dict[int, Any]:
     from audit.scenes import scene_at
-    from audit.signals.facts import region_corners
+    from audit.signals.obstacle_facts import region_corners, swerve_table, with_swerves
+    from audit.signals.tracks import frame_period_s, frames_for
 
+    if any(f.rule_id.startswith("obstacle.") for f in findings):
+        # the region the obstacle pack searched: from the cluster's box to where traffic
+        # returns into the lane it left
+        hold = frames_for(cfg.signals.obstacle_hold_s, frame_period_s(tables))
+        clusters = with_swerves(clusters, swerve_table(tables, events, clusters, cfg.signals, hold))
     by_id = {int(c["cluster_id"]): c for _, c in clusters.iterrows()}
     out = {}
     for i, f in enumerate(findings[: cfg.report.max_pictures]):

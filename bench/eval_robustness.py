@@ -113,12 +113,15 @@ def simulate(folder: Path, name: str, args: list[str]) -> Path | None:
     return path
 
 
-def evaluate(folder: Path, bags: list[Path], config: Path | None) -> pd.DataFrame:
+def evaluate(folder: Path, bags: list[Path], config: Path | None) -> pd.DataFrame | None:
     out = folder / "eval"
     cmd = [sys.executable, "-m", "audit", "eval", *map(str, bags), "--out", str(out), "--quiet"]
     if config:
         cmd += ["--config", str(config)]
-    subprocess.run(cmd, stdout=subprocess.DEVNULL, check=False)
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    if done.returncode != 0 or not (out / "eval.csv").exists():
+        print(f"  {folder.name}: audit eval failed: {done.stderr.strip()}", flush=True)
+        return None
     return pd.read_csv(out / "eval.csv")
 
 
@@ -210,7 +213,10 @@ def main() -> None:
         with ThreadPoolExecutor(args.jobs) as pool:
             runs = [pool.submit(simulate, folder, log, log_args) for log, log_args in logs.items()]
             bags = [b for b in (r.result() for r in runs) if b]
-        rows += cell_rows(name, evaluate(folder, bags, args.config))
+        table = evaluate(folder, bags, args.config)
+        if table is None:
+            continue
+        rows += cell_rows(name, table)
         for r in rows[-2:]:
             print(
                 f"{name:28s} {r['pack']:13s} P={r['precision']:.3f} R={r['recall']:.3f} "

@@ -190,22 +190,24 @@ SIGNALS: dict[str, Predicate] = {
             "within the stop horizon, without crossing it",
         ),
         Predicate(
-            "claim_at_crossing",
+            "claim_turns_while_braking",
             ("F", "S", "State"),
-            "the ego proceeds at F, and when it crosses the stop line the last claim of source "
-            "S (since F) says State: the claim's own state at the time of the crossing",
+            "the ego proceeds at F, and before it crosses the stop line the claim of source S "
+            "last turns to State while the ego brakes for the line (its deceleration would stop "
+            "it before the line): it stopped for what it was shown, then went on the change",
         ),
         Predicate(
-            "ego_brakes_before_crossing",
-            ("F",),
-            "the ego proceeds at F and, somewhere between F and its crossing of the stop line, "
-            "brakes for the line (its deceleration over the next half second would stop it "
-            "before the line)",
+            "claim_red_unstoppable",
+            ("F", "S"),
+            "source S claims red at F, that red followed its yellow and began where the ego "
+            "could no longer stop before the line at a plausible deceleration (signals "
+            "max_stop_decel_mps2)",
         ),
         Predicate(
             "region_observed",
             ("F", "C"),
-            "the far end of the region ahead of lane-change cluster C lies within the ego's "
+            "the estimated obstacle position of lane-change cluster C (between where its "
+            "members left their lane and where traffic returns into it) lies within the ego's "
             "object range at F: a claim stream could have seen an obstacle there",
         ),
         Predicate(

@@ -17,12 +17,14 @@ def pack() -> RulePack:
 
 
 def swerve_scene(members: int = 4) -> Facts:
-    """Cluster 7 changes lanes left in frames 50..59, 80 m from the nearest junction."""
+    """Cluster 7 changes lanes left in frames 50..59, 80 m from the nearest junction; all
+    its members came from one lane and nobody drives on in it."""
     return {
         "object_source": [(DETECTIONS,), (LABELS,)],
         "lane_change_cluster": [(f, 7, "change_lane_left", members) for f in frames(50, 59)],
         "cluster_junction_dist": [(7, 8000)],
         "region_observed": [(f, 7) for f in frames(50, 59)],
+        "swerve_same_lane": [(7, members)],
     }
 
 
@@ -81,3 +83,25 @@ def test_a_region_beyond_the_sensor_range_is_an_exception(pack: RulePack) -> Non
     facts = swerve_scene()
     facts["region_observed"] = [(f, 7) for f in frames(56, 59)]  # the ego comes in range late
     assert fired(pack, facts) == {(s, f) for s in (DETECTIONS, LABELS) for f in frames(56, 59)}
+
+
+def test_members_from_different_lanes_are_an_exception(pack: RulePack) -> None:
+    facts = swerve_scene()
+    facts["swerve_same_lane"] = [(7, 1)]  # of 4 members, no two came from one lane
+    assert fired(pack, facts) == set()
+    facts["swerve_same_lane"] = []  # no swerve signature computed: no evidence of a spread
+    assert len(fired(pack, facts)) == 20
+
+
+def test_two_members_from_one_lane_are_enough(pack: RulePack) -> None:
+    facts = swerve_scene()
+    facts["swerve_same_lane"] = [(7, 2)]
+    assert len(fired(pack, facts)) == 20
+    strict = load_pack("obstacle", {"min_cluster_members": 3})
+    assert fired(strict, facts) == set()
+
+
+def test_traffic_driving_on_in_the_vacated_lane_is_an_exception(pack: RulePack) -> None:
+    assert fired(pack, merge(swerve_scene(), {"swerve_lane_used": [(7, 31)]})) == set()
+    # through traffic on another cluster's lane explains nothing about this one
+    assert len(fired(pack, merge(swerve_scene(), {"swerve_lane_used": [(8, 31)]}))) == 20

@@ -200,50 +200,43 @@ def test_blocker_explains_stopping_first_at_the_line(pack: RulePack) -> None:
     assert fired(pack, facts) == {GREEN: set(frames(75, 79))}
 
 
-def test_claim_turning_green_before_a_braking_ego_crosses_is_an_exception(pack: RulePack) -> None:
+def test_claim_turning_green_while_the_ego_brakes_for_the_line_is_an_exception(
+    pack: RulePack,
+) -> None:
     # the ego brakes for the red it is shown, the light turns green as it arrives, and it rolls
-    # through: the crossing happened under the claim's own green, and the braking was for red
+    # through: the crossing happened under the claim's own green
     facts = merge(
         green_scene(10, 19, claim="red"),
-        {
-            "claim_at_crossing": [(f, LABELS, "green") for f in frames(10, 19)],
-            "ego_brakes_before_crossing": [(f,) for f in frames(10, 19)],
-        },
+        {"claim_turns_while_braking": [(f, LABELS, "green") for f in frames(10, 19)]},
     )
     assert fired(pack, facts) == {}
 
 
-def test_claim_still_red_at_the_crossing_is_contradicted_even_when_braking(
-    pack: RulePack,
-) -> None:
+def test_claim_turning_to_another_state_while_braking_is_no_exception(pack: RulePack) -> None:
     facts = merge(
         green_scene(10, 19, claim="red"),
-        {
-            "claim_at_crossing": [(f, LABELS, "red") for f in frames(10, 19)],
-            "ego_brakes_before_crossing": [(f,) for f in frames(10, 19)],
-        },
+        {"claim_turns_while_braking": [(f, LABELS, "yellow") for f in frames(10, 19)]},
     )
     assert fired(pack, facts) == {RED: set(frames(10, 19))}
 
 
-def test_claim_turning_green_before_an_unbraked_crossing_is_contradicted(pack: RulePack) -> None:
-    # a red claim the ego never reacted to: it drove on at speed, so the red was not shown to it
-    facts = merge(
-        green_scene(10, 19, claim="red"),
-        {"claim_at_crossing": [(f, LABELS, "green") for f in frames(10, 19)]},
-    )
-    assert fired(pack, facts) == {RED: set(frames(10, 19))}
-
-
-def test_the_crossing_exception_is_per_claim_source(pack: RulePack) -> None:
+def test_the_turn_exception_is_per_claim_source(pack: RulePack) -> None:
     other = "/perception/traffic_light"
     facts = merge(
         green_scene(10, 19, claim="red"),
         {
             "claim_light": [(f, other, "red") for f in frames(10, 19)],
-            "claim_at_crossing": [(f, other, "green") for f in frames(10, 19)],
-            "ego_brakes_before_crossing": [(f,) for f in frames(10, 19)],
+            "claim_turns_while_braking": [(f, other, "green") for f in frames(10, 19)],
         },
     )
     sources = {v.source for v in reason(facts, [pack]).violations()}
     assert sources == {LABELS}
+
+
+def test_red_that_began_where_the_ego_could_not_stop_is_an_exception(pack: RulePack) -> None:
+    # the light turned red with the ego too close to stop: it goes on, as drivers do
+    facts = merge(
+        green_scene(10, 19, claim="red"),
+        {"claim_red_unstoppable": [(f, LABELS) for f in frames(15, 19)]},
+    )
+    assert fired(pack, facts) == {RED: set(frames(10, 14))}

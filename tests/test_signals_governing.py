@@ -110,38 +110,70 @@ def test_ray_distance_to_a_polygon() -> None:
     assert np.isnan(d[2]) and np.isnan(d[3])
 
 
-def _approach(braking: bool) -> np.ndarray:
-    """x of an ego driving east at 10 m/s from x = 30 that (if braking) brakes at 2 m/s^2 from
+def _approach(mode: str) -> np.ndarray:
+    """x of an ego driving east at 10 m/s from x = 30. "stopping": it brakes at 2 m/s^2 from
     28 m before the stop line (on course to stand 3 m before it) until 5 m before it, at about
-    3 m/s, where the light turns; it never stands and drives on through the junction."""
+    3 m/s, where the light turns, then speeds up again at 1.5 m/s^2. "slowing": the same
+    braking, then it keeps 3 m/s through the junction (slowing for a turn). "cruising": 10 m/s
+    throughout. It never stands."""
     x, v, out = 30.0, 10.0, []
     for _ in range(N):
         out.append(x)
-        if braking and STOP_LINE_X_M - 28.0 <= x < STOP_LINE_X_M - 5.0:
+        if mode != "cruising" and STOP_LINE_X_M - 28.0 <= x < STOP_LINE_X_M - 5.0:
             v = max(v - 2.0 * 0.1, 1.0)
+        elif mode == "stopping" and x >= STOP_LINE_X_M - 5.0:
+            v = min(v + 1.5 * 0.1, 10.0)
         x += v * 0.1
     return np.array(out)
 
 
-@pytest.mark.parametrize("braking", [True, False], ids=["braking", "cruising"])
-def test_claim_turning_green_before_the_crossing(braking: bool) -> None:
-    x = _approach(braking)
+@pytest.mark.parametrize("mode", ["stopping", "slowing", "cruising"])
+def test_claim_turning_green_before_the_crossing(mode: str) -> None:
+    x = _approach(mode)
     # the claim turns green 5 m before the line, where the braking ego stops braking
     turn = int(np.argmax(x >= STOP_LINE_X_M - 5.0))
     claims = light_claims(N, "red")
     claims.loc[claims["frame"] >= turn, "state"] = "green"
     scene = Scene(x, np.zeros(N), light_claims={LABELS: claims})
     facts = _facts(scene.tables())
-    at_cross = {int(r[0]): str(r[2]) for r in facts["claim_at_crossing"]}
     proceeds = {int(r[0]) for r in facts["ego_proceeds"]}
-    assert proceeds and set(at_cross) == proceeds
-    assert {at_cross[f] for f in proceeds if f < turn} == {"green"}
-    brakes = {int(r[0]) for r in facts["ego_brakes_before_crossing"]}
+    turned = {int(r[0]): str(r[2]) for r in facts["claim_turns_while_braking"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
-    if braking:
-        # up to the claim's settle time before the turn (ab_turning covers those frames)
-        assert {f for f in proceeds if f < turn - 5} <= brakes
+    assert {f for f in proceeds if f < turn}
+    if mode == "stopping":
+        assert set(turned) == {f for f in proceeds if f < turn}
+        assert set(turned.values()) == {"green"}
         assert found == set()  # the ego braked for the red, then went when it turned green
     else:
-        assert brakes == set()
-        assert found and found <= set(range(turn))  # it never reacted to the claimed red
+        # cruising: it never reacted to the claimed red; slowing: it slowed to the speed it
+        # takes through the junction, and never sped up again, so it was not stopping
+        assert turned == {}
+        assert found and found <= set(range(turn))
+
+
+def test_a_red_claim_that_begins_too_close_to_stop_is_the_dilemma_zone() -> None:
+    # 16 m/s towards the line; the claim turns red (from yellow) 10 m before it, where stopping
+    # would take 16^2 / (2 * 12) = 10.7 m/s^2; the ego goes on, as drivers do
+    x = 20.0 + np.arange(N) * 1.6
+    at = int(np.argmax(x >= STOP_LINE_X_M - 10.0))
+    claims = light_claims(N, "yellow")
+    claims.loc[claims["frame"] >= at, "state"] = "red"
+    facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
+    unstoppable = {int(r[0]) for r in facts["claim_red_unstoppable"]}
+    assert {f for f in range(at, N) if STOP_LINE_X_M - x[f] >= 0} <= unstoppable
+    assert reason(facts, [load_pack("traffic_light")]).violations() == []
+    # the same red beginning 50 m before the line (2.6 m/s^2 to stop) is not excused
+    early = int(np.argmax(x >= STOP_LINE_X_M - 50.0))
+    claims.loc[claims["frame"] >= early, "state"] = "red"
+    facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
+    assert facts["claim_red_unstoppable"] == []
+    assert reason(facts, [load_pack("traffic_light")]).violations()
+
+
+def test_a_red_straight_after_green_is_never_the_dilemma_zone() -> None:
+    x = 20.0 + np.arange(N) * 1.6
+    at = int(np.argmax(x >= STOP_LINE_X_M - 10.0))
+    claims = light_claims(N, "green")
+    claims.loc[claims["frame"] >= at, "state"] = "red"
+    facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
+    assert facts["claim_red_unstoppable"] == []

@@ -12,12 +12,23 @@ Each row of a track gets one behaviour, by precedence:
 Consecutive rows of one behaviour form an event. The sideways shift is measured against the
 mean of the start and end headings: on a circular arc the chord runs along exactly that mean,
 so a curve shows no shift while a lane change on a straight or curved road shows its full one.
+
+Lane changes are found on smoothed tracks (`smoothed_poses`: a Gaussian of `track_smooth_s`
+over each segment's x, y and heading, in pieces split at junctions; tracker jitter of a few
+decimetres and degrees would otherwise add up to a lane's width over the window) and with
+hysteresis: the track is seen keeping to a line (within `lane_keep_tolerance_m`, with a steady
+heading, outside junctions) for `lane_change_hold_s` before the change and after it, and the
+shift of at least `lane_change_min_m` still holds over that time after the window. The shift
+is measured against the headings averaged over those two spans, both against the line before
+and against the chord of a curve, and the smaller counts. Two opposite changes less than the
+hold time apart are one change and the echo of its tilted heading: the weaker is dropped.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from scipy.ndimage import gaussian_filter1d
 
 from audit.config import SignalConfig
 from audit.ingest.tables import LogTables
@@ -28,6 +39,7 @@ from audit.signals.tracks import (
     frame_period_s,
     frames_for,
     row_at_or_before,
+    segment_cumsum,
 )
 from datalog.vocab import Behaviour
 
@@ -103,18 +115,47 @@ def _junction_codes(tracks: pd.DataFrame, cfg: SignalConfig) -> tuple[np.ndarray
     return jid != NO_JUNCTION, run_code[run]
 
 
+def smoothed_poses(
+    tracks: pd.DataFrame, cfg: SignalConfig, period_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x, y and heading of every row, smoothed per segment (a Gaussian of `track_smooth_s`).
+
+    The heading is smoothed as its unit vector (no jump at +-pi). A segment is smoothed in
+    pieces split where it enters or leaves a junction: a turn is no jitter, and smoothed into
+    the road beyond it would bend the first metres after the junction. A piece shorter than
+    the filter's kernel is left as it is: too short to tell jitter from motion.
+    """
+    x = tracks["x_m"].to_numpy(np.float64)
+    y = tracks["y_m"].to_numpy(np.float64)
+    yaw = tracks["yaw_rad"].to_numpy(np.float64)
+    sigma = cfg.track_smooth_s / period_s
+    if sigma <= 0 or len(x) == 0:
+        return x, y, yaw
+    radius = int(4.0 * sigma + 0.5)  # gaussian_filter1d's own kernel radius (truncate=4)
+    poses = np.stack([x, y, np.cos(yaw), np.sin(yaw)])
+    smooth = poses.copy()
+    piece = _run_ids(tracks["junction_id"].to_numpy(np.int64), tracks["segment"].to_numpy(np.int64))
+    starts = np.flatnonzero(np.r_[True, piece[1:] != piece[:-1]])
+    ends = np.r_[starts[1:], len(piece)]
+    for lo, hi in zip(starts.tolist(), ends.tolist()):
+        if hi - lo > 2 * radius:
+            smooth[:, lo:hi] = gaussian_filter1d(poses[:, lo:hi], sigma, axis=1, mode="nearest")
+    return smooth[0], smooth[1], np.arctan2(smooth[3], smooth[2])
+
+
 def _mark_lane_changes(
     tracks: pd.DataFrame, cfg: SignalConfig, period_s: float, code: np.ndarray
 ) -> None:
     """Label the rows of every lane change (see the module doc) in `code`, in place."""
     key = tracks["key"].to_numpy(np.int64)
     segment = tracks["segment"].to_numpy(np.int64)
-    x = tracks["x_m"].to_numpy(np.float64)
-    y = tracks["y_m"].to_numpy(np.float64)
-    yaw = tracks["yaw_rad"].to_numpy(np.float64)
-    s_m = tracks["s_m"].to_numpy(np.float64)
+    x, y, yaw = smoothed_poses(tracks, cfg, period_s)
+    step = np.hypot(np.diff(x, prepend=x[:1]), np.diff(y, prepend=y[:1]))
+    step[np.r_[True, segment[1:] != segment[:-1]]] = 0.0
+    s_m = segment_cumsum(step, segment)
     rows = np.arange(len(key))
-    end = row_at_or_before(key, key + frames_for(cfg.lane_change_window_s, period_s))
+    window = frames_for(cfg.lane_change_window_s, period_s)
+    end = row_at_or_before(key, key + window)
     # a window reaching into a junction stops before it: lane changes end at junctions
     in_junction = tracks["junction_id"].to_numpy(np.int64) != NO_JUNCTION
     junction_idx = np.flatnonzero(in_junction)
@@ -122,31 +163,127 @@ def _mark_lane_changes(
     has_next = nxt < len(junction_idx)
     padded = np.r_[junction_idx, len(rows)]  # a sentinel keeps the look-up in bounds
     next_row = np.where(has_next, padded[nxt], rows)
-    cut = has_next & (segment[next_row] == segment) & (next_row <= end)
-    end = np.where(cut, next_row - 1, end)
-    turn = wrap_rad(yaw[end] - yaw)
-    _, lateral = to_local(x[end] - x, y[end] - y, yaw + turn / 2.0)
+    limit = np.where(has_next & (segment[next_row] == segment), next_row - 1, len(rows) - 1)
+    end = np.minimum(end, limit)
+    hold = frames_for(cfg.lane_change_hold_s, period_s)
+    starts = np.flatnonzero(np.r_[True, segment[1:] != segment[:-1]])
+    counts = np.diff(np.r_[starts, len(key)])
+    first_row = np.repeat(starts, counts)
+    last_row = np.repeat(np.r_[starts[1:], len(key)] - 1, counts)
+    stop = np.minimum(limit, last_row)
+    # the window ends early enough that the hold after it is seen before the track ends
+    # (track lost, log over): the new offset must be seen to hold. Before a junction what is
+    # seen of it counts: lane changes end at junctions, often just before them
+    at_junction = limit < last_row
+    end = np.where(
+        at_junction, end, np.minimum(end, np.searchsorted(key, key[stop] - hold, side="left"))
+    )
+    post_hi = np.maximum(np.minimum(row_at_or_before(key, key[end] + hold), stop), end)
+    pre_lo = np.searchsorted(key, key - hold, side="left")  # stays inside the segment
+    # the line before must be seen too, and on the road: the end of a turn is no line
+    junction_rows = np.r_[0, np.cumsum(in_junction)]
+    seen_before = (key[first_row] <= key - hold) & (
+        junction_rows[rows + 1] - junction_rows[pre_lo] == 0
+    )
+    # the reference: the track's own heading averaged over the hold time before the start
+    # (the line it held) and after the end (the line it settles on), so that a tracker's
+    # heading jitter averages out; their mean is the chord of a curve (no shift on a curve)
+    cos_sum = np.r_[0.0, np.cumsum(np.cos(yaw))]
+    sin_sum = np.r_[0.0, np.cumsum(np.sin(yaw))]
+    before = np.arctan2(sin_sum[rows + 1] - sin_sum[pre_lo], cos_sum[rows + 1] - cos_sum[pre_lo])
+    post = np.arctan2(sin_sum[post_hi + 1] - sin_sum[end], cos_sum[post_hi + 1] - cos_sum[end])
+    turn = wrap_rad(post - before)
+    reference = before + turn / 2.0
+    # a line is held with a steady heading: over the hold time it turns no faster than the
+    # window's curve limit allows (the end of a turn just past a junction does)
+    steady = np.deg2rad(cfg.lane_change_max_heading_deg) * hold / window
+    steady_before = np.abs(wrap_rad(yaw[rows] - yaw[pre_lo])) <= steady
+    steady_after = np.abs(wrap_rad(yaw[post_hi] - yaw[end])) <= steady
+
+    def shift(to: np.ndarray) -> np.ndarray:
+        # the smaller of the shifts against the line held before and against the chord of
+        # a curve (zero where they disagree in sign): a curve shifts only against the first,
+        # and a window whose end heading a change still tilts only against the second
+        _, on_line = to_local(x[to] - x, y[to] - y, before)
+        _, on_chord = to_local(x[to] - x, y[to] - y, reference)
+        agree = np.sign(on_line) == np.sign(on_chord)
+        out: np.ndarray = np.where(
+            agree, np.sign(on_chord) * np.minimum(np.abs(on_line), np.abs(on_chord)), 0.0
+        )
+        return out
+
+    lateral = shift(end)
+    sign = np.sign(lateral)
     candidate = (
         (end > rows)
         & (np.abs(turn) < np.deg2rad(cfg.lane_change_max_heading_deg))
         & (s_m[end] - s_m >= cfg.lane_change_min_travel_m)
         & (np.abs(lateral) >= cfg.lane_change_min_m)
         & ~in_junction
+        & seen_before
+        & steady_before
+        & steady_after
     )
-    direction = np.where(candidate, np.sign(lateral), 0.0).astype(np.int64)
+    for j in range(1, hold + 1):
+        # hysteresis: the new offset holds (past a junction: what is seen before it) ...
+        later = np.minimum(row_at_or_before(key, key[end] + j), post_hi)
+        candidate &= sign * shift(later) >= cfg.lane_change_min_m
+        # ... and the track kept to a line over the hold time before the start and after the
+        # end (a chord across a lane change would tilt the reference and invent a shift)
+        earlier = np.maximum(row_at_or_before(key, key - j), pre_lo)
+        _, off_before = to_local(x[earlier] - x[pre_lo], y[earlier] - y[pre_lo], before)
+        _, off_after = to_local(x[later] - x[end], y[later] - y[end], post)
+        candidate &= np.abs(off_before) < cfg.lane_keep_tolerance_m
+        candidate &= np.abs(off_after) < cfg.lane_keep_tolerance_m
+    direction = np.where(candidate, sign, 0.0).astype(np.int64)
     run = _run_ids(direction, segment)
     first, last = _run_bounds(run)
     # a window starting at the run's last row still holds the whole shift: the change starts
     # there; windows from the run's first row end where the shift is complete
     span_lo = np.minimum(last, end[first])
     span_hi = np.maximum(last, end[first])
-    run_dir = direction[first]
-    for sign, behaviour in ((1, Behaviour.CHANGE_LANE_LEFT), (-1, Behaviour.CHANGE_LANE_RIGHT)):
-        pick = run_dir == sign
+    run_dir = _without_reversals(
+        direction[first],
+        np.maximum.reduceat(np.abs(lateral), first) if len(first) else first,
+        span_lo,
+        span_hi,
+        key,
+        segment,
+        hold,
+    )
+    for sign_, behaviour in ((1, Behaviour.CHANGE_LANE_LEFT), (-1, Behaviour.CHANGE_LANE_RIGHT)):
+        pick = run_dir == sign_
         cover = np.zeros(len(key) + 1, dtype=np.int64)
         np.add.at(cover, span_lo[pick], 1)
         np.add.at(cover, span_hi[pick] + 1, -1)
         code[np.cumsum(cover)[:-1] > 0] = _CODE[behaviour]
+
+
+def _without_reversals(
+    run_dir: np.ndarray,
+    strength: np.ndarray,
+    span_lo: np.ndarray,
+    span_hi: np.ndarray,
+    key: np.ndarray,
+    segment: np.ndarray,
+    hold: int,
+) -> np.ndarray:
+    """Run directions with the weaker of two opposite lane changes less than the hold time
+    apart set to 0: no vehicle settles in a lane in less (a window whose reference the real
+    change tilts shows a shift the other way just before or after it)."""
+    out = run_dir.copy()
+    idx = np.flatnonzero(run_dir != 0)
+    if len(idx) < 2:
+        return out
+    a, b = idx[:-1], idx[1:]
+    close = (
+        (segment[span_lo[a]] == segment[span_lo[b]])
+        & (run_dir[a] != run_dir[b])
+        & (key[span_lo[b]] - key[span_hi[a]] < hold)
+    )
+    weaker = np.where(strength[a] < strength[b], a, b)
+    out[weaker[close]] = 0
+    return out
 
 
 def _events_from_codes(tracks: pd.DataFrame, code: np.ndarray) -> pd.DataFrame:

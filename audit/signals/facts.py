@@ -57,7 +57,6 @@ from audit.signals.geometry import (
 from audit.signals.governing import STOP_LINE_OVERSHOOT_M, governing_light
 from audit.signals.obstacle_facts import cluster_frames as _cluster_frames
 from audit.signals.obstacle_facts import obstacle_facts
-from audit.signals.obstacle_facts import region_corners as region_corners
 from audit.signals.tracks import (
     BLOCKER_CLASSES,
     VEHICLE_CLASSES,
@@ -68,11 +67,12 @@ from audit.signals.tracks import (
     frames_for,
     row_at_or_before,
 )
-from datalog.vocab import SIGNALS, Behaviour
+from datalog.vocab import SIGNALS, Behaviour, LightState
 
 Row = tuple[int | str, ...]
 STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
-BRAKE_WINDOW_S = 0.5  # ego_brakes_before_crossing: deceleration measured over this window
+BRAKE_WINDOW_S = 0.5  # braking for the line: deceleration measured over this window
+REACCEL_S = 2.0  # claim_turns_while_braking: the ego speeds up again within this of crossing
 JUNCTION_PROBE_PAST_LINE_M = 3.0
 THROUGH_JUNCTION = (
     Behaviour.STRAIGHT.value,
@@ -136,10 +136,10 @@ def build_facts(
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
     proceeds, cross = _crossing(ego, sc, period_s)
     facts["ego_proceeds"] = _ego_proceeds(ego, proceeds, selected)
-    facts["claim_at_crossing"] = _claim_at_crossing(tables, cross, selected)
-    facts["ego_brakes_before_crossing"] = _ego_brakes_before_crossing(
-        ego, cross, period_s, selected
+    facts["claim_turns_while_braking"] = _claim_turns_while_braking(
+        tables, ego, sc, cross, period_s, selected
     )
+    facts["claim_red_unstoppable"] = _claim_red_unstoppable(tables, ego, sc, selected)
     facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
     facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
@@ -258,53 +258,110 @@ def _braking(ego: _Ego, period_s: float) -> np.ndarray:
     return out
 
 
-def _ego_brakes_before_crossing(
-    ego: _Ego, cross: np.ndarray, period_s: float, selected: np.ndarray
-) -> list[Row]:
-    """(F,): the ego proceeds at F and, somewhere between F and its crossing, brakes for the
-    line: its deceleration over the next half second would bring it to a stand before the
-    stop line (v^2 / 2a within the distance left). Slowing a little on the way, for a lead or
-    a turn, is not braking for a red."""
-    n = len(cross)
+def _braking_for_line(ego: _Ego, period_s: float) -> np.ndarray:
+    """Per frame: the ego brakes for the stop line: its strongest mean deceleration from here
+    over 2 frames up to BRAKE_WINDOW_S would bring it to a stand before the line (v^2 / 2a
+    within the distance left). Slowing a little on the way, for a lead or a turn, is not."""
+    n = len(ego.speed_mps)
     frames = np.arange(n)
-    # the strongest mean deceleration from F over 2 frames up to BRAKE_WINDOW_S: a longer
-    # window runs into the moment the driver lets go again when the light changes
+    # a longer window runs into the moment the driver lets go again when the light changes
     decel = np.zeros(n)
     for k in range(2, max(2, frames_for(BRAKE_WINDOW_S, period_s)) + 1):
         later = ego.speed_mps[np.minimum(frames + k, n - 1)]
         decel = np.maximum(decel, (ego.speed_mps - later) / (k * period_s))
-    braking = decel >= STOPPING_MIN_DECEL_MPS2
     room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
     with np.errstate(divide="ignore", invalid="ignore"):
         stops_in = ego.speed_mps**2 / (2.0 * decel)
-        for_line = braking & (room > 0.0) & (stops_in <= room)
-    count = np.r_[0, np.cumsum(for_line)]
-    ok = selected & (cross >= 0)
-    ok[ok] = count[cross[ok] + 1] - count[frames[ok]] > 0
-    return _rows(np.flatnonzero(ok))
+        out: np.ndarray = (decel >= STOPPING_MIN_DECEL_MPS2) & (room > 0.0) & (stops_in <= room)
+    return out
 
 
-def _claim_at_crossing(tables: LogTables, cross: np.ndarray, selected: np.ndarray) -> list[Row]:
-    """(F, S, State): the ego proceeds at F, and State is the last claim of S, at or before
-    the frame where the ego crosses the stop line (and not before F)."""
+def _cannot_stop(ego: _Ego, sc: SignalConfig) -> np.ndarray:
+    """Per frame: stopping before the line would take more than max_stop_decel_mps2."""
+    room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out: np.ndarray = (room <= 0.0) | (ego.speed_mps**2 / (2.0 * room) > sc.max_stop_decel_mps2)
+    return out
+
+
+def _claim_states(claims: pd.DataFrame, n: int) -> np.ndarray:
+    """Per frame the claimed state ("" where the stream names no light)."""
+    state = np.full(n, "", dtype=object)
+    if claims.empty:
+        return state
+    f = claims["frame"].to_numpy(np.int64)
+    ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < n)
+    state[f[ok]] = claims["state"].astype(str).to_numpy()[ok]
+    return state
+
+
+def _claim_turns_while_braking(
+    tables: LogTables,
+    ego: _Ego,
+    sc: SignalConfig,
+    cross: np.ndarray,
+    period_s: float,
+    selected: np.ndarray,
+) -> list[Row]:
+    """(F, S, State): the ego proceeds at F, and between F and its crossing the claim of S
+    last turns to State at a moment when the ego is braking for the line (within
+    BRAKE_WINDOW_S before the turn), and after the crossing it speeds up again by at least
+    go_speed_mps over its slowest speed: the driver was stopping for what it was shown, then
+    went on when the claim changed. A driver slowing to the speed it takes through the
+    junction (a turn) does not speed up again."""
     n = len(cross)
-    out: list[Row] = []
     frames = np.arange(n)
-    for source, claims in tables.light_claims.items():
-        if claims.empty:
-            continue
-        f = claims["frame"].to_numpy(np.int64)
-        ok = claims["has_light"].to_numpy(bool) & (f >= 0) & (f < n)
-        state = np.full(n, "", dtype=object)
-        state[f[ok]] = claims["state"].astype(str).to_numpy()[ok]
-        # index of the last claimed frame at or before each frame (-1: none yet)
-        last = np.maximum.accumulate(np.where(state != "", frames, -1))
+    window = frames_for(BRAKE_WINDOW_S, period_s)
+    after = frames_for(REACCEL_S, period_s)
+    braking = np.r_[0, np.cumsum(_braking_for_line(ego, period_s))]
+    out: list[Row] = []
+    for source in sorted(tables.light_claims):
+        state = _claim_states(tables.light_claims[source], n)
+        turn = np.r_[False, (state[1:] != state[:-1]) & (state[1:] != "") & (state[:-1] != "")]
+        last_turn = np.maximum.accumulate(np.where(turn, frames, -1))
         pick = selected & (cross >= 0)
-        at = np.where(pick, last[np.maximum(cross, 0)], -1)
-        pick &= at >= frames
+        at = np.where(pick, last_turn[np.maximum(cross, 0)], -1)
+        pick &= at > frames
+        lo = np.maximum(at - window, 0)
+        pick &= braking[np.maximum(at, 0) + 1] - braking[lo] > 0
         out += [
-            (int(fr), str(source), str(st)) for fr, st in zip(np.flatnonzero(pick), state[at[pick]])
+            (int(f), source, str(state[at[f]]))
+            for f in np.flatnonzero(pick)
+            if _speeds_up_again(ego.speed_mps, lo[f], cross[f], after, sc.go_speed_mps)
         ]
+    return out
+
+
+def _speeds_up_again(
+    speed_mps: np.ndarray, lo: int, cross: int, after: int, margin_mps: float
+) -> bool:
+    """The ego's top speed within `after` frames of its crossing exceeds its slowest speed
+    from `lo` to the crossing by at least margin_mps."""
+    slowest = float(speed_mps[lo : cross + 1].min())
+    top = float(speed_mps[cross : cross + after + 1].max())
+    return top - slowest >= margin_mps
+
+
+def _claim_red_unstoppable(
+    tables: LogTables, ego: _Ego, sc: SignalConfig, selected: np.ndarray
+) -> list[Row]:
+    """(F, S): S claims red at F, its red came after its yellow, as a light's does, and began
+    where the ego could no longer have stopped before the line at max_stop_decel_mps2 (the
+    dilemma zone: a driver who went on at yellow is still going). A red straight after green
+    is no light's cycle, so it is never excused here."""
+    n = tables.n_frames
+    frames = np.arange(n)
+    cannot = _cannot_stop(ego, sc)
+    out: list[Row] = []
+    for source in sorted(tables.light_claims):
+        state = _claim_states(tables.light_claims[source], n)
+        red = state == LightState.RED.value
+        begins = red & np.r_[True, ~red[:-1]]
+        began_at = np.maximum.accumulate(np.where(begins, frames, 0))
+        after_yellow = state[np.maximum(began_at - 1, 0)] == LightState.YELLOW.value
+        pick = selected & red & (began_at > 0) & after_yellow
+        pick &= cannot[began_at] & ego.governed[began_at]
+        out += [(int(f), source) for f in np.flatnonzero(pick)]
     return out
 
 

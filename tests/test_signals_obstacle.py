@@ -1,0 +1,178 @@
+"""Obstacle signals on small synthetic track tables: lane changes under tracker noise, the swerve
+signature (one lane left, nobody driving on in it) and the obstacle region."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from test_signals_builder import LANE_W_M, Scene, lane_change, objects_table, profile_x, track
+
+from audit.config import AuditConfig, SignalConfig
+from audit.signals import build_clusters, build_events, build_facts
+from audit.signals.obstacle_facts import SWERVE_COLUMNS, region_corners, swerve_table
+from datalog import load_pack, reason
+
+N = 300
+LABELS = "/labels/objects"
+SEEDS = range(10)
+
+
+def _jittered(t: pd.DataFrame, rng: np.random.Generator) -> pd.DataFrame:
+    """A tracker's view of a track: 0.3 m position, 3 deg heading and 0.3 m/s speed noise,
+    3 % of the detections dropped."""
+    t = t.copy()
+    n = len(t)
+    t["x_m"] += rng.normal(0.0, 0.3, n)
+    t["y_m"] += rng.normal(0.0, 0.3, n)
+    t["yaw_rad"] += np.deg2rad(rng.normal(0.0, 3.0, n))
+    t["speed_mps"] = (t["speed_mps"] + rng.normal(0.0, 0.3, n)).clip(lower=0.0)
+    return t[rng.random(n) >= 0.03]
+
+
+def _lane_changes(objects: list[pd.DataFrame]) -> pd.DataFrame:
+    scene = Scene(profile_x(N, 0.0, 10.0), np.full(N, -20.0), objects=objects, junctions=False)
+    events = build_events(scene.tables(), SignalConfig())
+    return events[events["behaviour"].str.startswith("change_lane")]
+
+
+@pytest.mark.parametrize("speed_mps", [5.0, 12.0, 25.0])
+def test_a_jittered_straight_track_has_no_lane_change(speed_mps: float) -> None:
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        straight = _jittered(track(1, profile_x(N, 0.0, speed_mps), np.zeros(N)), rng)
+        assert _lane_changes([straight]).empty, seed
+
+
+def test_a_real_lane_change_under_the_same_noise_is_found_once() -> None:
+    found_once = 0
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        x, y = lane_change(N, 0.0, 12.0, at_x_m=120.0)
+        changes = _lane_changes([_jittered(track(2, x, y), rng)])
+        assert set(changes["behaviour"]) <= {"change_lane_left"}, seed  # never the other way
+        found_once += len(changes) == 1
+    # the noise is heavy (a tenth of a lane per frame): a change may be missed, rarely
+    assert found_once >= len(SEEDS) - 1
+
+
+def test_a_one_frame_jump_of_a_lane_and_back_is_no_lane_change() -> None:
+    y = np.zeros(N)
+    y[150] = -LANE_W_M  # a tracker's (or a simulator's) blip
+    assert _lane_changes([track(3, profile_x(N, 0.0, 12.0), y)]).empty
+
+
+# --- the swerve signature --------------------------------------------------------------------
+
+
+def _cars_changing(
+    ids: list[int],
+    at_x_m: float,
+    y0_m: float,
+    shift_m: float,
+    back_at_x_m: float | None = None,
+    speed_mps: float = 12.0,
+) -> list[pd.DataFrame]:
+    """Cars driving east, 4 s apart, changing lane at at_x_m (and back later)."""
+    out = []
+    for i, tid in enumerate(ids):
+        t0 = 40 * i
+        x, y = lane_change(N - t0, 0.0, speed_mps, at_x_m=at_x_m, y0_m=y0_m, shift_m=shift_m)
+        if back_at_x_m is not None:
+            _, back = lane_change(N - t0, 0.0, speed_mps, at_x_m=back_at_x_m, shift_m=-shift_m)
+            y = y + back
+        out.append(track(tid, x, y, first_frame=t0))
+    return out
+
+
+def _audit(scene: Scene) -> tuple[dict[str, list[tuple[int | str, ...]]], pd.DataFrame]:
+    cfg = AuditConfig()
+    tables = scene.tables()
+    events = build_events(tables, cfg.signals)
+    clusters = build_clusters(events, tables, cfg.clusters)
+    facts = build_facts(tables, events, clusters, cfg)
+    return facts, swerve_table(tables, events, clusters, cfg.signals, 100)
+
+
+def _keep_right_scene(through_traffic: bool) -> Scene:
+    """Two cars move from the left lane (y = 3.2) to the right one mid-block, far from any
+    obstacle; with through traffic, three more drive on in the left lane."""
+    cars = _cars_changing([20, 21], at_x_m=100.0, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+    if through_traffic:
+        for i, tid in enumerate((30, 31, 32)):
+            t0 = 30 + 40 * i
+            cars.append(
+                track(tid, profile_x(N - t0, 0.0, 13.0), np.full(N - t0, LANE_W_M), first_frame=t0)
+            )
+    return Scene(
+        profile_x(N, 60.0, 12.0),
+        np.full(N, -LANE_W_M),
+        objects=cars,
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+
+
+def test_cars_keeping_right_while_others_drive_on_in_the_left_lane_use_the_lane() -> None:
+    facts, swerves = _audit(_keep_right_scene(through_traffic=True))
+    assert list(swerves.columns) == list(SWERVE_COLUMNS)
+    clusters = {int(r[1]) for r in facts["lane_change_cluster"]}
+    assert len(clusters) == 1
+    cid = clusters.pop()
+    assert facts["swerve_same_lane"] == [(cid, 2)]
+    used = {int(r[1]) for r in facts["swerve_lane_used"] if r[0] == cid}
+    assert used and used <= {30, 31, 32}
+    assert reason(facts, [load_pack("obstacle")]).violations() == []
+    # the same two cars without anybody driving on behind them: the lane looks blocked
+    alone, _ = _audit(_keep_right_scene(through_traffic=False))
+    assert alone["swerve_same_lane"] and not alone["swerve_lane_used"]
+
+
+def _blocked_lane_scene(at_x_m: float, back_at_x_m: float | None) -> tuple[Scene, pd.DataFrame]:
+    """A standing barrier in the right lane at x = 350; three cars (16 m/s) leave that lane at
+    at_x_m (and come back past the barrier at back_at_x_m); nobody drives on in it. The labels
+    claim the barrier."""
+    barrier = track(90, np.full(N, 350.0), np.zeros(N), classification=10, length_m=1.0)
+    cars = _cars_changing(
+        [20, 21, 22], at_x_m, y0_m=0.0, shift_m=LANE_W_M, back_at_x_m=back_at_x_m, speed_mps=16.0
+    )
+    ego_x, ego_y = profile_x(N, 0.0, 12.0), np.full(N, LANE_W_M)
+    scene = Scene(
+        ego_x,
+        ego_y,
+        objects=[barrier, *cars],
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table(barrier)},
+    )
+    return scene, barrier
+
+
+@pytest.mark.parametrize("back_at_x_m", [370.0, None])
+def test_cars_leaving_a_blocked_lane_far_before_it_search_up_to_the_obstacle(
+    back_at_x_m: float | None,
+) -> None:
+    # the changes start 250 m before the barrier: a region of region_ahead_m past where they
+    # start (150 m) would fall 100 m short of it
+    scene, _ = _blocked_lane_scene(at_x_m=100.0, back_at_x_m=back_at_x_m)
+    facts, swerves = _audit(scene)
+    clusters = {int(r[1]) for r in facts["lane_change_cluster"] if r[2] == "change_lane_left"}
+    assert len(clusters) == 1
+    cid = clusters.pop()
+    assert (cid, 3) in facts["swerve_same_lane"]
+    assert not [r for r in facts["swerve_lane_used"] if r[0] == cid]
+    claimed = {(r[1], r[2], r[3]) for r in facts["claimed_object_ahead"]}
+    assert (LABELS, cid, 90) in claimed
+    row = swerves[swerves["cluster_id"] == cid].iloc[0]
+    if back_at_x_m is not None:
+        # traffic returns past the barrier: the region ends there, the estimate lies between
+        assert 350.0 <= row["reentry_m"] <= back_at_x_m + 40.0
+        assert row["left_at_m"] < row["obstacle_x_m"] < row["reentry_m"]
+    else:
+        assert np.isnan(row["reentry_m"])
+        assert row["region_hi_m"] >= 350.0
+    # the region's corners (the report's picture) hold the barrier too
+    corners = region_corners(pd.concat([pd.Series({"heading_rad": 0.0}), row]), SignalConfig())
+    assert corners[:, 0].min() <= 350.0 <= corners[:, 0].max()
+    assert corners[:, 1].min() <= 0.0 <= corners[:, 1].max()
