@@ -177,3 +177,21 @@ def test_a_red_straight_after_green_is_never_the_dilemma_zone() -> None:
     claims.loc[claims["frame"] >= at, "state"] = "red"
     facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
     assert facts["claim_red_unstoppable"] == []
+
+
+def test_an_ego_pulling_away_from_a_queue_proceeds_before_it_is_fast() -> None:
+    # the ego stands 10 m before the line, then pulls away at 1.5 m/s^2 behind its lead and
+    # crosses without stopping: it proceeds from its first moving frame, not from 2 m/s on
+    t = np.arange(N) * 0.1
+    go = np.clip(t - 5.0, 0.0, None)
+    ego_x = 78.0 + 0.75 * go**2
+    lead_x = STOP_LINE_X_M - 2.25 + 0.75 * go**2
+    lead = track(1, lead_x, np.zeros(N))
+    scene = Scene(ego_x, np.zeros(N), objects=[lead], light_claims={LABELS: light_claims(N, "red")})
+    facts = _facts(scene.tables())
+    speed = np.gradient(ego_x) / 0.1
+    proceeds = {int(r[0]) for r in facts["ego_proceeds"]}
+    slow = {f for f in proceeds if speed[f] < 2.0}
+    assert slow and min(slow) <= 57  # moving (0.5 m/s) from frame 54 on, 2 m/s only at 64
+    found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
+    assert slow <= found

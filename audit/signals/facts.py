@@ -228,11 +228,15 @@ def _crossing(ego: _Ego, sc: SignalConfig, period_s: float) -> tuple[np.ndarray,
     """Per frame: whether the ego proceeds (moves, and crosses the governing stop line within
     proceed_horizon_s without standing), and the frame of that crossing (-1 where it does not).
 
+    Moving is not standing (stop_speed_mps), not a cruising speed: an ego pulling away from a
+    queue behind its lead crosses the line without stopping just as surely; one creeping up
+    a queue at red stands again before the line, which the crossing test sees.
+
     The crossing is an event in the frame's future, seen in the log: near the log's end the
     future is unknown, not "free"."""
     dist = np.where(ego.governed, ego.stop_dist_m, np.inf)
     frames = np.arange(len(dist))
-    moving = (ego.speed_mps >= sc.go_speed_mps) & (dist >= 0.0) & (dist <= sc.wait_dist_m)
+    moving = ~ego.stand & (dist >= 0.0) & (dist <= sc.wait_dist_m)
     # first frame whose travelled arc reaches the stop line (s_m never decreases)
     cross = np.searchsorted(ego.s_m, ego.s_m + np.where(np.isfinite(dist), dist, 0.0))
     in_time = (cross < len(dist)) & (cross - frames <= frames_for(sc.proceed_horizon_s, period_s))
