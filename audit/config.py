@@ -96,6 +96,17 @@ class SignalConfig:
     # the obstacle search region runs along the vacated lane from the cluster's box to where
     # traffic re-enters that lane past the last swerve, or at most this far past the box
     region_max_m: float = 300.0
+    # a swerve: lane changes the same way out of one lane at most this far apart along it
+    # (drivers leave a blocked lane from a few metres to over a hundred before it) ...
+    swerve_spread_m: float = 30.0
+    # ... and at most this long apart (chained: traffic keeps arriving at a lasting obstacle)
+    swerve_gap_s: float = 20.0
+    # an obstacle that traffic avoided is still there this long after the last swerve: a
+    # vehicle driving through the vacated lane within it shows the lane open
+    swerve_persist_s: float = 30.0
+    # a stretch of the vacated lane shorter than this cannot hold an obstacle with the room
+    # drivers leave around it (bodies count up to where their centre leaves the lane)
+    swerve_min_gap_m: float = 4.0
 
 
 @dataclass(frozen=True)

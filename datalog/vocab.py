@@ -162,8 +162,8 @@ SIGNALS: dict[str, Predicate] = {
         Predicate(
             "lane_change_cluster",
             ("F", "C", "Behaviour", "Members"),
-            "DBSCAN cluster C of lane-change events (Behaviour is a Behaviour value) is active "
-            "at F (one fact per frame of its range), with Members vehicles",
+            "swerve C: lane changes of Members vehicles out of one lane near one place "
+            "(Behaviour is a Behaviour value) is active at F (one fact per frame of its range)",
         ),
         Predicate(
             "cluster_junction_dist",
@@ -213,15 +213,22 @@ SIGNALS: dict[str, Predicate] = {
         Predicate(
             "swerve_same_lane",
             ("C", "Members"),
-            "Members vehicles of lane-change cluster C left the same lane (the vacated band: "
+            "Members vehicles of swerve C left the same lane (the vacated band: "
             "the members' median lateral before their change, +- a lane half width)",
         ),
         Predicate(
             "swerve_lane_used",
             ("C", "V"),
-            "vehicle V drove on, moving, through the lane that lane-change cluster C's "
-            "members left, from where the last of them left it to a little past that place "
-            "(the lane is open there)",
+            "vehicle V drove on, moving, in the lane that swerve C's members left, and that "
+            "lane was driven through without a gap from the swerve on to the farthest place "
+            "an obstacle it avoided could stand (the lane is open there)",
+        ),
+        Predicate(
+            "swerve_open_ended",
+            ("C",),
+            "nobody is seen driving in the lane that swerve C's members left again past the "
+            "first stretch nobody drove through (no traffic returns past what they avoided, "
+            "so no stretch is known where it stands)",
         ),
     )
 }

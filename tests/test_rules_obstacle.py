@@ -59,9 +59,10 @@ def test_a_lane_merge_ahead_is_an_exception(pack: RulePack) -> None:
     assert len(fired(pack, merge(swerve_scene(), {"merge_ahead": [(7, 50000)]}))) == 20
 
 
-def test_the_ego_in_the_cluster_is_an_exception(pack: RulePack) -> None:
+def test_the_ego_swerving_with_the_others_counts_like_any_vehicle(pack: RulePack) -> None:
+    # its lane change out of the blocked lane is behaviour like theirs, not an exception
     facts = merge(swerve_scene(), {"ego_in_cluster": [(f, 7) for f in frames(50, 54)]})
-    assert fired(pack, facts) == {(s, f) for s in (DETECTIONS, LABELS) for f in frames(55, 59)}
+    assert fired(pack, facts) == {(s, f) for s in (DETECTIONS, LABELS) for f in frames(50, 59)}
 
 
 def test_a_lone_lane_change_is_not_collective(pack: RulePack) -> None:
@@ -105,3 +106,12 @@ def test_traffic_driving_on_in_the_vacated_lane_is_an_exception(pack: RulePack) 
     assert fired(pack, merge(swerve_scene(), {"swerve_lane_used": [(7, 31)]})) == set()
     # through traffic on another cluster's lane explains nothing about this one
     assert len(fired(pack, merge(swerve_scene(), {"swerve_lane_used": [(8, 31)]}))) == 20
+
+
+def test_a_lane_nobody_is_seen_to_rejoin_is_an_exception(pack: RulePack) -> None:
+    # without traffic returning past it, no stretch is known where an obstacle would stand
+    facts = merge(swerve_scene(), {"swerve_open_ended": [(7,)]})
+    assert fired(pack, facts) == set()
+    # another swerve's open end says nothing about this one
+    facts = merge(swerve_scene(), {"swerve_open_ended": [(8,)]})
+    assert len(fired(pack, facts)) == 20

@@ -10,7 +10,13 @@ from test_signals_builder import LANE_W_M, Scene, lane_change, objects_table, pr
 
 from audit.config import AuditConfig, SignalConfig
 from audit.signals import build_clusters, build_events, build_facts
-from audit.signals.obstacle_facts import SWERVE_COLUMNS, region_corners, swerve_table
+from audit.signals.obstacle_facts import (
+    SWERVE_COLUMNS,
+    _first_gap,
+    _road_heading,
+    region_corners,
+    swerve_table,
+)
 from datalog import load_pack, reason
 
 N = 300
@@ -173,6 +179,136 @@ def test_cars_leaving_a_blocked_lane_far_before_it_search_up_to_the_obstacle(
         assert np.isnan(row["reentry_m"])
         assert row["region_hi_m"] >= 350.0
     # the region's corners (the report's picture) hold the barrier too
-    corners = region_corners(pd.concat([pd.Series({"heading_rad": 0.0}), row]), SignalConfig())
+    corners = region_corners(row, SignalConfig())
     assert corners[:, 0].min() <= 350.0 <= corners[:, 0].max()
     assert corners[:, 1].min() <= 0.0 <= corners[:, 1].max()
+
+
+def test_the_returns_past_the_obstacle_are_no_swerve_of_their_own() -> None:
+    # three cars go round a barrier in the right lane and come back into it past the barrier:
+    # there they leave the left lane together, but they have just gone round the barrier
+    n = 400
+    barrier = track(90, np.full(n, 220.0), np.zeros(n), classification=10, length_m=1.0)
+    cars = []
+    for i, tid in enumerate((20, 21, 22)):
+        t0 = 20 * i
+        x, y = lane_change(n - t0, 40.0, 14.0, at_x_m=100.0, shift_m=LANE_W_M)
+        _, back = lane_change(n - t0, 40.0, 14.0, at_x_m=250.0, shift_m=-LANE_W_M)
+        cars.append(track(tid, x, y + back, first_frame=t0))
+    scene = Scene(
+        profile_x(n, 60.0, 11.0),
+        np.full(n, -LANE_W_M),
+        objects=[barrier, *cars],
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    _, swerves = _audit(scene)
+    assert list(swerves["behaviour"]) == ["change_lane_left"]
+    assert swerves["members"].tolist() == [3]
+
+
+def _spread_swerve_scene(claimed: bool) -> Scene:
+    """A standing barrier in the right lane at x = 300; three cars (12 m/s) leave that lane
+    25 m apart (at 100, 125, 150: no two start within DBSCAN's 5 m) and come back past the
+    barrier at 330; the ego follows in the left lane."""
+    barrier = track(90, np.full(N, 300.0), np.zeros(N), classification=10, length_m=1.0)
+    cars = []
+    for i, (tid, at) in enumerate(zip((20, 21, 22), (100.0, 125.0, 150.0))):
+        t0 = 30 * i
+        x, y = lane_change(N - t0, 40.0, 12.0, at_x_m=at, shift_m=LANE_W_M)
+        _, back = lane_change(N - t0, 40.0, 12.0, at_x_m=330.0, shift_m=-LANE_W_M)
+        cars.append(track(tid, x, y + back, first_frame=t0))
+    return Scene(
+        profile_x(N, 60.0, 11.0),
+        np.full(N, LANE_W_M),
+        objects=[barrier, *cars],
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table(barrier) if claimed else objects_table()},
+    )
+
+
+def test_cars_leaving_one_lane_tens_of_metres_apart_are_one_swerve() -> None:
+    facts, swerves = _audit(_spread_swerve_scene(claimed=False))
+    assert swerves["members"].tolist() == [3]
+    row = swerves.iloc[0]
+    cid = int(row["cluster_id"])
+    assert (cid, 3) in facts["swerve_same_lane"]
+    assert (cid,) not in facts["swerve_open_ended"]
+    assert not facts["swerve_lane_used"]
+    # the barrier stands in the stretch nobody drove through
+    assert row["left_at_m"] < 300.0 < row["reentry_m"]
+    missed = reason(facts, [load_pack("obstacle")]).violations()
+    assert missed and {v.support for v in missed} == {(("lane_change_cluster", cid),)}
+    # the same scene with the barrier claimed: nothing missed
+    claimed, _ = _audit(_spread_swerve_scene(claimed=True))
+    assert reason(claimed, [load_pack("obstacle")]).violations() == []
+
+
+def test_a_car_driving_on_in_the_vacated_lane_and_leaving_it_late_shows_it_open() -> None:
+    # two cars keep right at x = 100; a third drives on in the left lane to x = 300 and only
+    # then keeps right too: the left lane was open from the swerve to there
+    cars = _cars_changing([20, 21], at_x_m=100.0, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+    x, y = lane_change(N - 20, 40.0, 13.0, at_x_m=300.0, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+    cars.append(track(30, x, y, first_frame=20))
+    scene = Scene(
+        profile_x(N, 60.0, 12.0),
+        np.full(N, -LANE_W_M),
+        objects=cars,
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    facts, swerves = _audit(scene)
+    assert swerves["members"].tolist() == [2]
+    assert [r[1] for r in facts["swerve_lane_used"]] == [30]
+    assert reason(facts, [load_pack("obstacle")]).violations() == []
+
+
+def test_a_track_lost_while_driving_in_the_lane_opens_no_gap() -> None:
+    # behind two cars that keep right, traffic drives on in the left lane, but the tracker
+    # loses one car at x = 150 and first sees the next at x = 170: it drove on out of sight,
+    # at least its stopping distance (13 m/s: 17 m at 5 m/s^2)
+    cars = _cars_changing([20, 21], at_x_m=100.0, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+    lost = profile_x(N, 40.0, 13.0)
+    cars.append(track(30, lost[lost <= 150.0], np.full(int((lost <= 150.0).sum()), LANE_W_M)))
+    seen = profile_x(N - 40, 170.0, 13.0)
+    cars.append(track(31, seen, np.full(N - 40, LANE_W_M), first_frame=40))
+    scene = Scene(
+        profile_x(N, 60.0, 12.0),
+        np.full(N, -LANE_W_M),
+        objects=cars,
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    facts, _ = _audit(scene)
+    assert facts["swerve_lane_used"]
+    assert reason(facts, [load_pack("obstacle")]).violations() == []
+
+
+def test_the_first_gap_skips_stretches_too_short_for_an_obstacle() -> None:
+    spans = np.array([[0.0, 10.0], [11.0, 20.0], [30.0, 40.0]])
+    assert _first_gap(spans, 5.0, 4.0) == (20.0, 30.0)
+    left_at, reentry = _first_gap(spans, 5.0, 15.0)
+    assert left_at == 40.0 and np.isnan(reentry)
+    # a start nobody drove over is the gap's start
+    assert _first_gap(spans, 25.0, 4.0) == (25.0, 30.0)
+
+
+def test_the_swerve_frame_follows_the_road_not_the_members_noisy_headings() -> None:
+    # the members' own headings carry a tracker's bias (3 deg: a lane's width in 60 m);
+    # the traffic moving the same way nearby, lane changes among it, gives the road's
+    members = pd.DataFrame(
+        {"start_x_m": [100.0, 120.0], "start_y_m": [0.0, 0.0], "start_yaw_rad": [0.05, 0.06]}
+    )
+    rng = np.random.default_rng(0)
+    along = np.linspace(0.0, 300.0, 400)
+    yaw = rng.normal(0.0, np.deg2rad(3.0), 400)
+    yaw[::10] = np.deg2rad(14.0)  # rows of lane changes, all to the left
+    active = pd.DataFrame(
+        {"x_m": along, "y_m": np.zeros(400), "yaw_rad": yaw, "moving": np.ones(400, dtype=bool)}
+    )
+    heading = _road_heading(members, active, SignalConfig())
+    assert abs(heading) < np.deg2rad(0.5)
