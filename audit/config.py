@@ -32,10 +32,13 @@ import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from audit.errors import ConfigError
 from audit.ingest.tables import DEFAULT_TOPICS, Role
+
+if TYPE_CHECKING:
+    import argparse
 
 
 @dataclass(frozen=True)
@@ -336,3 +339,67 @@ def load_config(path: str | Path | None) -> AuditConfig:
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{p}: not valid TOML ({err})") from err
     return config_from_mapping(data, where=str(p))
+
+
+def _check_rule_params(cfg: AuditConfig, source: str | None = None) -> None:
+    """Parameters for a pack that does not exist are a typo, not a setting to ignore (those of
+    a registered pack this run does not use may stay, for the runs that do)."""
+    if not cfg.rule_params:
+        return
+    from datalog import list_packs
+
+    known = list(dict.fromkeys([*list_packs(), *cfg.rules]))
+    for name in cfg.rule_params:
+        if name not in known:
+            where = f"{source}: " if source else ""
+            raise ConfigError(
+                f"{where}[rules.{name}]: no rule pack named {name!r}; packs: {', '.join(known)} "
+                "(a pack of your own takes its parameters under the path given to --rules)"
+            )
+
+
+def build_config(args: argparse.Namespace) -> AuditConfig:
+    """The config file, then the command-line options on top."""
+    cfg = load_config(getattr(args, "config", None))
+    topics = dict(cfg.topics)
+    topics.update(parse_topic_overrides(getattr(args, "topic", []) or []))
+    changes: dict[str, Any] = {"topics": topics}
+    if getattr(args, "rules", None):
+        changes["rules"] = tuple(args.rules)
+    if getattr(args, "perception", False):
+        changes["perception"] = dataclasses.replace(cfg.perception, enabled=True)
+    invoke: InvokeConfig = cfg.invoke
+    if getattr(args, "invoke", None):
+        invoke = dataclasses.replace(invoke, mode=args.invoke)
+    if getattr(args, "threshold", None):
+        if args.threshold in ("dynamic", "calibrated"):
+            invoke = dataclasses.replace(invoke, threshold=args.threshold)
+        else:
+            try:
+                value = float(args.threshold)
+            except ValueError:
+                value = math.nan
+            if math.isnan(value):
+                raise ConfigError(
+                    f"--threshold {args.threshold!r}: expected 'dynamic', 'calibrated' or a number"
+                )
+            invoke = dataclasses.replace(invoke, threshold="static", static_threshold=value)
+    if getattr(args, "uncertainty", None):
+        invoke = dataclasses.replace(invoke, uncertainty=args.uncertainty)
+    if getattr(args, "invoke_claims", None):
+        invoke = dataclasses.replace(invoke, claims=args.invoke_claims)
+    changes["invoke"] = invoke
+    merge_gap = getattr(args, "merge_gap", None)
+    if merge_gap is not None:
+        if not 0.0 <= merge_gap <= 3600.0:
+            raise ConfigError(f"--merge-gap {merge_gap}: expected seconds in [0, 3600]")
+        changes["report"] = dataclasses.replace(cfg.report, merge_gap_s=merge_gap)
+    if getattr(args, "workers", None) is not None:
+        if args.workers < 1:
+            raise ConfigError("--workers must be at least 1")
+        changes["workers"] = args.workers
+    cfg = dataclasses.replace(cfg, **changes)
+    _check_rule_params(cfg, getattr(args, "config", None))
+    if cfg.invoke.mode == "uncertainty" and not cfg.perception.enabled:
+        raise ConfigError("--invoke uncertainty needs model uncertainty: add --perception")
+    return cfg

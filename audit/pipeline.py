@@ -690,7 +690,7 @@ def _run_parallel(
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 
-    from audit import interrupt
+    from audit.run import interrupt
 
     one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit now
     threads = max(1, (os.cpu_count() or 1) // jobs)  # the cores shared out, not oversubscribed
@@ -764,8 +764,8 @@ def _worker_job(
     path: Path, cfg: AuditConfig, out: Path, name: str, threads: int
 ) -> BagOutcome | None:
     """`audit_and_write` in a --jobs worker; None when the run was stopped before the log was
-    done (`audit.interrupt.run_stoppable`)."""
-    from audit import interrupt
+    done (`audit.run.interrupt.run_stoppable`)."""
+    from audit.run import interrupt
 
     return interrupt.run_stoppable(
         lambda: audit_and_write(path, cfg, out, name, torch_threads=threads)

@@ -1,5 +1,5 @@
 """The options of `audit train`, without torch: building the CLI must not import it (about
-2 s on every `audit` command); `audit/train_command.py` registers the command with these.
+2 s on every `audit` command); `audit/cli/train.py` registers the command with these.
 The defaults are `perception.train_config.TrainConfig`'s, read from that torch-free module."""
 
 from __future__ import annotations

@@ -11,10 +11,10 @@ from typing import Any, cast
 import numpy as np
 import pytest
 
-from audit.config import AuditConfig, config_from_mapping
+from audit.config import AuditConfig, build_config, config_from_mapping
 from audit.errors import ConfigError
 from audit.pipeline import _frames_to_reason, audit_bag, merge_gap_frames
-from audit.run_command import _write_json_atomic, build_config
+from audit.run.run_summary import write_json_atomic as _write_json_atomic
 from reports.errors import ReportError
 
 

@@ -99,7 +99,7 @@ def test_infinite_static_threshold_is_allowed() -> None:
 def test_parameters_for_a_pack_that_does_not_exist_are_refused(tmp_path: Path) -> None:
     import argparse
 
-    from audit.run_command import build_config
+    from audit.config import build_config
 
     path = tmp_path / "c.toml"
     path.write_text("[rules.trafic_light]\nfirst_in_line_cm = 500\n")
@@ -113,7 +113,7 @@ def test_parameters_for_a_pack_that_does_not_exist_are_refused(tmp_path: Path) -
 def test_threshold_nan_on_the_command_line_is_refused() -> None:
     import argparse
 
-    from audit.run_command import build_config
+    from audit.config import build_config
 
     with pytest.raises(ConfigError, match="--threshold 'nan'"):
         build_config(argparse.Namespace(threshold="nan"))

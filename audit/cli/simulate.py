@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from audit.cli import command
+from audit.cli.registry import command
 from audit.errors import SimulationError
 from audit.sim.config import (
     CONTAINERS,

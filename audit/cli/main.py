@@ -1,46 +1,63 @@
 """The `audit` command line: thin over the library.
 
 `audit LOG [LOG ...]` audits logs; every other verb is a subcommand (`audit simulate`,
-`audit list-rules`, ...). Subcommands register themselves with `@command`.
+`audit list-rules`, ...). Subcommands register themselves with `@command`
+(`audit.cli.registry`) in the modules of `COMMAND_MODULES`.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from collections.abc import Callable
 
-from audit import interrupt
+from audit.cli.registry import COMMANDS
 from audit.errors import one_line_errors
+from audit.run import interrupt
 
-Handler = Callable[[argparse.Namespace], int]
-Setup = Callable[[argparse.ArgumentParser], None]
+EXIT_CODES = """\
+exit codes:
+  0  no findings at or above the severity threshold ([report] min_severity, default warning)
+  1  findings at or above the threshold in at least one log
+  2  the run failed: bad input, bad config, unknown rule pack, a log that cannot be audited
+     (the other logs are still audited and reported)
+  130, 143  stopped by Ctrl-C or SIGTERM; run-summary.json lists the logs done before it
+"""
 
-# name -> (help, setup, handler); filled by @command below and by modules imported in _load
-COMMANDS: dict[str, tuple[str, Setup, Handler]] = {}
-
-
-def command(name: str, help: str, setup: Setup) -> Callable[[Handler], Handler]:
-    """Register a subcommand; a duplicate name is a programming error."""
-
-    def deco(fn: Handler) -> Handler:
-        if name in COMMANDS:
-            raise ValueError(f"duplicate command {name!r}")
-        COMMANDS[name] = (help, setup, fn)
-        return fn
-
-    return deco
+# The modules that register subcommands (audit.cli.registry.command), imported by name: the
+# entry point lists its commands as data and no command module imports back into it.
+COMMAND_MODULES = (
+    "audit.cli.run",
+    "audit.cli.inspect",
+    "audit.cli.eval",
+    "audit.cli.simulate",
+    "audit.cli.train",
+)
+# the order `audit --help` lists the commands in (any other command follows, as registered)
+LISTED = (
+    "run",
+    "list-rules",
+    "explain",
+    "eval",
+    "list-models",
+    "list-formats",
+    "list-writers",
+    "simulate",
+    "train",
+)
 
 
 def _load_commands() -> None:
-    # Each module registers its subcommands on import.
-    import audit.commands  # noqa: F401
+    for name in COMMAND_MODULES:
+        importlib.import_module(name)
+
+
+def _listed(name: str) -> int:
+    return LISTED.index(name) if name in LISTED else len(LISTED)
 
 
 def build_parser() -> argparse.ArgumentParser:
     _load_commands()
-    from audit.run_command import EXIT_CODES
-
     parser = argparse.ArgumentParser(
         prog="audit",
         usage="audit LOG [LOG ...] [options]\n       audit COMMAND [options]",
@@ -63,7 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"commonsense-audit {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name, (help_text, setup, handler) in COMMANDS.items():
+    for name in sorted(COMMANDS, key=_listed):
+        help_text, setup, handler = COMMANDS[name]
         p = sub.add_parser(
             name,
             # Without it argparse builds the prog from the custom usage above

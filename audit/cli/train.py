@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from audit.cli import command
+from audit.cli.registry import command
 from audit.train_args import TRAIN_HELP, add_train_arguments
 
 _EPILOG = """\

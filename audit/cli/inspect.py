@@ -1,0 +1,70 @@
+"""The inspection commands: `audit list-rules`, `explain`, `list-models`, `list-formats`,
+`list-writers`."""
+
+from __future__ import annotations
+
+import argparse
+
+from audit.cli.registry import command
+
+
+def _setup_list_rules(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pack", help="only this rule pack")
+
+
+@command("list-rules", "List rule packs and their rules.", _setup_list_rules)
+def list_rules_cmd(args: argparse.Namespace) -> int:
+    from datalog import list_packs, list_rules, load_pack
+
+    names = [args.pack] if args.pack else list_packs()
+    rules = list_rules()
+    for name in names:
+        pack = load_pack(name)  # a RuleError is one line and exit 2 (audit.cli.main.main)
+        print(f"{pack.name}: {pack.description}")
+        for rule in rules:
+            if rule.pack == pack.name:
+                print(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}")
+    return 0
+
+
+def _setup_explain(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "rule", metavar="RULE", help="a rule id such as traffic_light.green_contradicted"
+    )
+
+
+@command(
+    "explain", "Explain one rule: defaults, exceptions, parameters, rule text.", _setup_explain
+)
+def explain_cmd(args: argparse.Namespace) -> int:
+    from datalog import explain_rule
+
+    print(explain_rule(args.rule))  # an unknown rule: RuleError, one line (audit.cli.main.main)
+    return 0
+
+
+@command("list-models", "List registered perception models.", lambda p: None)
+def list_models_cmd(args: argparse.Namespace) -> int:
+    from perception import list_models
+
+    for name in list_models():
+        print(name)
+    return 0
+
+
+@command("list-formats", "List the log formats ingest understands.", lambda p: None)
+def list_formats_cmd(args: argparse.Namespace) -> int:
+    from audit.ingest import list_formats
+
+    for name in list_formats():
+        print(name)
+    return 0
+
+
+@command("list-writers", "List the report writers.", lambda p: None)
+def list_writers_cmd(args: argparse.Namespace) -> int:
+    from reports import list_writers
+
+    for name in list_writers():
+        print(name)
+    return 0

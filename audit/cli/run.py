@@ -1,0 +1,176 @@
+"""`audit LOG ...` (`audit run`): audit logs, write their folders and the run's summary."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from audit.cli.main import EXIT_CODES
+from audit.cli.progress import Progress
+from audit.cli.registry import command
+from audit.config import INVOKE_CLAIMS, INVOKE_MODES, UNCERTAINTY_KINDS, build_config
+from audit.errors import ConfigError
+
+RUN_EPILOG = (
+    """\
+examples:
+  audit sample_bags/town_spider_200_rain.mcap
+  audit logs/*.mcap --out nightly/2026-12-13 --rules traffic_light
+  audit /data/drives/2026-12-13/ --jobs 2       every log under the folder
+  audit robot.bag --topic ego_odometry=/husky_velocity_controller/odom
+  audit town.bag --perception --invoke uncertainty
+
+outputs, one folder per log: <out>/<log name>/
+  findings.csv   one row per incident (schema: docs/findings.md)
+  frames.csv     per frame and claim stream: claimed, inferred, corrected
+  report.md      summary per rule and source, then every incident explained, with pictures
+  summary.json   counts, evidence coverage, inputs, versions, timings, warnings
+  timeline.mcap  findings and per-frame verdicts on the log's clock (a Foxglove timeline)
+and <out>/run-summary.json over all logs (for nightly jobs), <out>/index.md (for people).
+
+"""
+    + EXIT_CODES
+)
+
+
+def setup_run(p: argparse.ArgumentParser) -> None:
+    p.epilog = RUN_EPILOG
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        type=Path,
+        help="ROS1 .bag, rosbag2 folder, bare .mcap / .db3 file, or a folder of logs "
+        "(searched recursively, in name order; hidden and audit output folders are skipped)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("audit-out"), help="output folder (default: audit-out)"
+    )
+    p.add_argument("--config", type=Path, help="TOML config file (docs/config.md)")
+    p.add_argument(
+        "--rules",
+        nargs="+",
+        metavar="PACK",
+        help="rule packs to run (default: all built-in; see audit list-rules)",
+    )
+    p.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="ROLE=NAME",
+        help="remap a role of the log contract to a topic (repeatable)",
+    )
+    p.add_argument(
+        "--perception",
+        action="store_true",
+        help="run the offline traffic-light model; adds claim stream offline/traffic_light",
+    )
+    p.add_argument(
+        "--invoke",
+        choices=INVOKE_MODES,
+        help="reason on every frame, or only where model uncertainty passes the "
+        "threshold (needs --perception)",
+    )
+    p.add_argument(
+        "--threshold",
+        metavar="dynamic|calibrated|VALUE",
+        help="uncertainty threshold: 'dynamic' (a fraction of the bag's mean, the "
+        "default), 'calibrated' (a quantile of the model's uncertainty on its own "
+        "validation frames) or a number",
+    )
+    p.add_argument(
+        "--uncertainty",
+        choices=UNCERTAINTY_KINDS,
+        help="which uncertainty --invoke uncertainty gates on ([invoke] uncertainty, default "
+        "aleatoric): the paper's aleatoric or epistemic, the feature distance to the "
+        "training data, or the temporal spread of the answer over neighbouring frames",
+    )
+    p.add_argument(
+        "--invoke-claims",
+        choices=INVOKE_CLAIMS,
+        help="which model claims --invoke uncertainty checks ([invoke] claims, default all): "
+        "'not_red' reasons only where the model says the light is not red, looking for the "
+        "reds it missed, and never checks a red claim",
+    )
+    p.add_argument(
+        "--merge-gap",
+        type=float,
+        metavar="SECONDS",
+        help="join firings of one rule on one source at most this far apart into one "
+        "finding ([report] merge_gap_s, default 1.0; 0: every silent frame splits)",
+    )
+    p.add_argument("--workers", type=int, help="processes for the reasoning windows")
+    if p.prog == "audit run":  # `audit eval` audits its logs one by one
+        p.add_argument(
+            "--jobs",
+            type=int,
+            default=1,
+            metavar="N",
+            help="audit N logs at once, each in its own process (default 1; each log's "
+            "reasoning then runs in one process)",
+        )
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def ensure_out(out: Path) -> None:
+    """Create the output folder up front: an unwritable --out is one error, before any work."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--out {out}: cannot create the output folder ({err.strerror})") from err
+    if not os.access(out, os.W_OK):
+        raise ConfigError(f"--out {out}: the output folder is not writable")
+
+
+def find_logs(args: argparse.Namespace) -> list[Path]:
+    """The LOG arguments with each folder of logs replaced by the logs under it."""
+    from audit.ingest import find_logs
+
+    return find_logs(args.logs, skip=[args.out])
+
+
+@command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", setup_run)
+def run(args: argparse.Namespace) -> int:
+    from audit.errors import RunInterrupted, RunStopped
+    from audit.pipeline import run_audit
+    from audit.run import interrupt
+    from audit.run.run_summary import (
+        bag_entry,
+        run_summary,
+        write_run_summary,
+        write_stopped_summary,
+    )
+
+    cfg = build_config(args)
+    logs = find_logs(args)
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
+    ensure_out(args.out)
+    progress = Progress(len(logs), args.quiet, args.out)
+    try:
+        outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
+    except RunInterrupted as stop:
+        # Ctrl-C or a scheduler's SIGTERM: the nightly job still learns what got done
+        reason = interrupt.describe()
+        write_stopped_summary(args.out, logs, cfg, stop.outcomes, reason, interrupt.exit_code())
+        raise
+    except RunStopped as stop:
+        # the same for every log (a config, rule pack or model problem): the run stops, and a
+        # nightly job still finds its summary: the logs done before it, and the line why
+        write_stopped_summary(args.out, logs, cfg, stop.outcomes, str(stop), 2)
+        raise
+    finally:
+        progress.close()
+    bags = [bag_entry(outcome, cfg, args.out) for outcome in outcomes]
+    summary = run_summary(logs, cfg, bags)
+    write_run_summary(args.out, summary)
+    if not args.quiet and len(logs) > 1:
+        print(
+            f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
+            f"({summary['logs_with_findings']} with findings), {summary['failed']} failed "
+            f"-> {args.out / 'run-summary.json'}",
+            file=sys.stderr,
+        )
+    return int(summary["exit_code"])
