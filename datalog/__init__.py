@@ -5,10 +5,9 @@ from __future__ import annotations
 from datalog.errors import RuleError
 from datalog.explain import explain_rule
 from datalog.incidents import build_findings, frame_verdicts, incidents
+from datalog.pack import RuleInfo, RulePack
 from datalog.reason import Derivations, PackDerivation, ReasonStats, Violation, reason
 from datalog.registry import (
-    RuleInfo,
-    RulePack,
     list_packs,
     list_rules,
     load_pack,

@@ -1,11 +1,14 @@
 """Evidence of the built-in packs: witnesses (vehicle, cluster, light ids) joined to the
-signal facts that carry their distances, speeds and sizes, converted to metres and m/s."""
+signal facts that carry their distances, speeds and sizes, converted to metres and m/s.
+
+`EVIDENCE` maps the names a pack's TOML gives (`[pack] builtin_evidence = NAME`, or
+`evidence = NAME` to borrow one) to the functions."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 
-from datalog.registry import FactIndex, Support, register_pack
+from datalog.pack import EvidenceFn, FactIndex, Support
 
 WitnessRow = tuple[int, str, int | str]
 
@@ -41,7 +44,6 @@ def _put(evidence: dict[str, object], key: str, span: dict[str, float] | None) -
         evidence[f"{key}_max"] = span["max"]
 
 
-@register_pack("traffic_light")
 def traffic_light_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
     frames = sorted({r[0] for r in rows})
     lead_ids = sorted({w for _f, s, w in rows if s in ("red_queue", "green_with_lead")}, key=str)
@@ -94,7 +96,6 @@ def traffic_light_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Supp
     return Support(evidence, text, weight)
 
 
-@register_pack("obstacle")
 def obstacle_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
     cluster_ids = sorted({w for _f, _s, w in rows}, key=str)
     members: list[int] = []
@@ -138,3 +139,10 @@ def generic_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
     weight = sum(len(v) for v in per_frame.values()) / max(len(per_frame), 1)
     evidence: dict[str, object] = {"witnesses": witnesses, "frames_with_support": len(per_frame)}
     return Support(evidence, {}, weight)
+
+
+# name -> evidence function, as a pack's TOML names it
+EVIDENCE: dict[str, EvidenceFn] = {
+    "traffic_light": traffic_light_evidence,
+    "obstacle": obstacle_evidence,
+}

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from datalog.errors import RuleError
 from datalog.lint import Atom, ParsedRule
-from datalog.registry import RulePack, list_packs, load_pack
+from datalog.pack import RulePack
+from datalog.registry import list_packs, load_pack
 
 
 def _depends(pack: RulePack, head: str) -> list[ParsedRule]:

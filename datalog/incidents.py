@@ -21,8 +21,8 @@ from datalog.engine import Row
 from datalog.errors import RuleError
 from datalog.evidence import generic_evidence
 from datalog.findings import Finding, FrameVerdict
+from datalog.pack import FactIndex, RulePack, RuleSpec
 from datalog.reason import Derivations, Violation
-from datalog.registry import FactIndex, RulePack, RuleSpec
 from datalog.vocab import LightState
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 from datalog.engine import Row, WindowResult, check_engine, collector_off, run_window
 from datalog.errors import RuleError
-from datalog.registry import RulePack
+from datalog.pack import RulePack
 from datalog.vocab import SIGNALS
 
 FRAME_PREDICATES = frozenset(n for n, p in SIGNALS.items() if p.args and p.args[0] == "F")

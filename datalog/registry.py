@@ -1,9 +1,12 @@
 """Rule packs: text rules (`<name>.dl`) beside their description (`<name>.toml`), by name.
 
-A pack is registered once under its name (`register_pack` rejects duplicates) with the folder
-holding its two files and the function that turns witnesses into evidence. `load_pack`
-reads both files, checks the parameters, substitutes `{param}` placeholders and lints the
-rules; every fault is a RuleError naming the pack, the file and the key or line.
+The built-in packs are the pairs found in `datalog/packs/` (PACK_DIR): adding one is adding
+its two files. A built-in pack names its evidence function in its TOML
+(`[pack] builtin_evidence = NAME`, a key of `datalog.evidence.EVIDENCE`); a pack of a user's
+borrows one with `[pack] evidence = NAME`. Packs elsewhere are registered under their name
+(`register_pack`, `register_pack_folder`; a name taken is rejected). `load_pack` reads both
+files, checks the parameters, substitutes `{param}` placeholders and lints the rules; every
+fault is a RuleError naming the pack, the file and the key or line.
 """
 
 from __future__ import annotations
@@ -11,108 +14,26 @@ from __future__ import annotations
 import string
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from datalog.errors import RuleError
-from datalog.lint import ParsedRule, lint_program, parse_program
+from datalog.evidence import EVIDENCE
+from datalog.lint import lint_program, parse_program
+from datalog.pack import (
+    GENERIC_FIELDS,
+    EvidenceFn,
+    ExceptionSpec,
+    ParamSpec,
+    RuleInfo,
+    RulePack,
+    RuleSpec,
+    SubRule,
+)
 from datalog.vocab import SIGNALS, Severity
 
 PACK_DIR = Path(__file__).resolve().parent / "packs"
-
-# Fields every explanation template may use besides the pack's own text_fields.
-GENERIC_FIELDS = frozenset(
-    {"claimed", "inferred", "first_frame", "last_frame", "frames", "source", "rule_id", "reasons"}
-)
-
-
-@dataclass(frozen=True)
-class ParamSpec:
-    name: str
-    default: int
-    unit: str
-    description: str
-
-
-@dataclass(frozen=True)
-class SubRule:
-    """A default that supports a violation: `head(F, ..., id, Witness)` rows name it."""
-
-    id: str  # the constant in heads, e.g. "red_queue"; its full id is "<pack>.<id>"
-    head: str
-    witness: str  # vehicle | cluster | light | none
-    description: str
-    clause: str  # template for the explanation's reasons
-
-
-@dataclass(frozen=True)
-class ExceptionSpec:
-    id: str  # the abnormality predicate
-    description: str
-
-
-@dataclass(frozen=True)
-class RuleSpec:
-    """A violation rule: its head is `head(F, S, Sub, Witness)`."""
-
-    id: str  # "<pack>.<name>"
-    head: str
-    severity: Severity
-    claimed: str
-    inferred: str
-    description: str
-    explanation: str
-
-
-@dataclass(frozen=True)
-class RuleInfo:
-    """What `audit list-rules` shows for one rule."""
-
-    rule_id: str
-    pack: str
-    severity: Severity
-    description: str
-
-
-@dataclass(frozen=True)
-class Support:
-    """Evidence of one incident, built from its witnesses by the pack's evidence function."""
-
-    evidence: dict[str, object]  # JSON-able
-    text: dict[str, str]  # values of the pack's text_fields for the templates
-    weight: float  # mean number of independent vehicles supporting each frame
-
-
-# (witness rows (F, Sub, W), facts indexed by predicate then first argument) -> Support
-FactIndex = Mapping[str, Mapping[int | str, Sequence[tuple[int | str, ...]]]]
-EvidenceFn = Callable[[Sequence[tuple[int, str, int | str]], FactIndex], Support]
-
-
-@dataclass(frozen=True)
-class RulePack:
-    name: str
-    description: str
-    path: Path  # the .dl file
-    program: str  # rule text with parameters substituted, as handed to the engine
-    rules: tuple[ParsedRule, ...]
-    requires: tuple[str, ...]
-    params: Mapping[str, int]
-    param_specs: tuple[ParamSpec, ...]
-    subrules: tuple[SubRule, ...]
-    exceptions: tuple[ExceptionSpec, ...]
-    rule_specs: tuple[RuleSpec, ...]
-    inferred: str | None  # derived (F, State) predicate: the inferred state per frame
-    text_fields: tuple[str, ...]
-    arities: Mapping[str, int] = field(default_factory=dict)  # derived predicate -> arity
-    evidence: EvidenceFn | None = None
-    source_text: str = ""  # the .dl text before substitution
-
-    def subrule(self, sub_id: str) -> SubRule | None:
-        return next((s for s in self.subrules if s.id == sub_id), None)
-
-    def rule(self, rule_id: str) -> RuleSpec | None:
-        return next((r for r in self.rule_specs if r.id == rule_id), None)
 
 
 @dataclass(frozen=True)
@@ -144,15 +65,25 @@ def register_pack_folder(folder: str | Path) -> list[str]:
 
 
 def _add(name: str, folder: Path, fn: EvidenceFn | None) -> None:
-    if name in _REGISTRY:
-        raise RuleError(f"rule pack {name!r} is already registered (from {_REGISTRY[name].folder})")
+    entries = _entries()
+    if name in entries:
+        raise RuleError(f"rule pack {name!r} is already registered (from {entries[name].folder})")
     _REGISTRY[name] = _Entry(folder, fn)
 
 
-def _entries() -> dict[str, _Entry]:
-    from datalog import evidence  # noqa: F401  (registers the built-in packs)
+def _builtin() -> dict[str, _Entry]:
+    """The built-in packs: every `<name>.dl` of PACK_DIR (its `<name>.toml` beside it)."""
+    return {dl.stem: _Entry(PACK_DIR, None) for dl in sorted(PACK_DIR.glob("*.dl"))}
 
-    return _REGISTRY
+
+def _entries() -> dict[str, _Entry]:
+    return {**_builtin(), **_REGISTRY}
+
+
+def _lenders() -> dict[str, EvidenceFn]:
+    """The evidence functions a pack may name: the built-ins' and those registered with one."""
+    registered = {n: e.evidence for n, e in _REGISTRY.items() if e.evidence is not None}
+    return {**EVIDENCE, **registered}
 
 
 def list_packs() -> list[str]:
@@ -277,20 +208,22 @@ def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> 
 
 
 def _borrowed_evidence(
-    name: str, where: str, head: Mapping[str, Any], evidence: EvidenceFn | None
+    name: str, where: str, head: Mapping[str, Any], evidence: EvidenceFn | None, builtin: bool
 ) -> EvidenceFn | None:
-    """`[pack] evidence = "traffic_light"`: use that built-in pack's evidence function."""
-    borrow = head.get("evidence")
+    """`[pack] evidence = "traffic_light"`: use that evidence function (a built-in pack names
+    its own with `builtin_evidence`, read only in PACK_DIR: a copy elsewhere borrows it)."""
+    key = "evidence" if "evidence" in head or not builtin else "builtin_evidence"
+    borrow = head.get(key)
     if borrow is None:
         return evidence
-    entry = _entries().get(borrow) if isinstance(borrow, str) else None
-    if entry is None or entry.evidence is None:
-        known = sorted(n for n, e in _entries().items() if e.evidence)
+    lenders = _lenders()
+    fn = lenders.get(borrow) if isinstance(borrow, str) else None
+    if fn is None:
         raise RuleError(
-            f"pack {name}, {where} [pack]: evidence = {borrow!r} is no pack with an evidence "
-            f"function; known: {', '.join(known)}"
+            f"pack {name}, {where} [pack]: {key} = {borrow!r} is no pack with an evidence "
+            f"function; known: {', '.join(sorted(lenders))}"
         )
-    return entry.evidence
+    return fn
 
 
 def _load(
@@ -311,10 +244,19 @@ def _load(
     head = _table(meta, "pack", where)
     _known_keys(
         head,
-        {"name", "description", "requires", "inferred", "text_fields", "evidence"},
+        {
+            "name",
+            "description",
+            "requires",
+            "inferred",
+            "text_fields",
+            "evidence",
+            "builtin_evidence",
+        },
         f"pack {name}, {where} [pack]",
     )
-    evidence = _borrowed_evidence(name, where, head, evidence)
+    builtin = dl_path.parent.resolve() == PACK_DIR
+    evidence = _borrowed_evidence(name, where, head, evidence, builtin)
     requires = _strs(head, "requires", f"pack {name}, {where} [pack]")
     for pred in requires:
         if pred not in SIGNALS:
@@ -331,7 +273,7 @@ def _load(
     arities = lint_program(name, dl_path.name, rules, signal_args, set(requires))
     text_fields = _strs(head, "text_fields", f"pack {name}, {where} [pack]")
     if evidence is None and set(text_fields) - GENERIC_FIELDS:
-        lenders = ", ".join(sorted(n for n, e in _entries().items() if e.evidence))
+        lenders = ", ".join(sorted(_lenders()))
         raise RuleError(
             f"pack {name}, {where}: text_fields {sorted(set(text_fields) - GENERIC_FIELDS)} "
             "need an evidence function; a user pack can borrow a built-in one with "
