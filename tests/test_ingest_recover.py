@@ -215,7 +215,7 @@ def test_a_db3_cell_with_an_absurd_payload_size_is_skipped_at_once() -> None:
     reader gives up on it instead of following the chain for ever."""
     import struct
 
-    from audit.ingest.recover import _Pages
+    from audit.ingest.recover.db3 import _Pages
 
     page = 4096
     buf = bytearray(page * 3)

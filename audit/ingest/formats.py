@@ -1,6 +1,7 @@
 """Container formats: a registry of readers that hand out raw messages topic by topic.
 
-Each format has a probe (does this path look like mine?) and opens a `Container`. A container
+Each format has a probe (does this path look like mine?) and opens a `Container`
+(`audit.ingest.container`). A container
 lists its topics (ROS1 connections grouped by topic) and, per topic, yields
 ``(receive_ns, decode, rawdata)`` where `decode` turns the raw bytes into a message object.
 
@@ -8,7 +9,7 @@ Why not `rosbags.highlevel.AnyReader` as a whole: it parses every connection's e
 definition at open and fails for the whole bag when one cannot be parsed (ROS2 service-event
 schemas). Here each connection gets its own typestore, built lazily from its own definition
 (or the project's default store when the bag embeds none), so one undecodable topic costs
-only that topic. This module, `read.py`, `fastobjects.py` and `recover.py` (logs cut off
+only that topic. This module, `read.py`, `fastobjects.py` and `recover/` (logs cut off
 before their index or footer was written) are the only readers of log files.
 """
 
@@ -17,140 +18,25 @@ from __future__ import annotations
 import contextlib
 import os
 import sqlite3
-from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from rosbags.interfaces import Connection, MessageDefinitionFormat
+from rosbags.interfaces import Connection
 from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
-from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
 
 from audit.errors import IngestError
-from audit.ingest.typestore import make_typestore
-
-Decode = Callable[[bytes], Any]
-
-
-class TopicError(Exception):
-    """One topic cannot be read or decoded; costs that topic only (never leaves ingest)."""
-
-
-@dataclass(frozen=True)
-class Channel:
-    """One topic of a log (all its connections together)."""
-
-    topic: str
-    msgtype: str  # the first connection's type; `msgtypes` lists all
-    msgtypes: tuple[str, ...]
-    msgcount: int
-
-
-class Container(ABC):
-    """An open log. Subclasses wrap one rosbags reader."""
-
-    def __init__(self, path: Path, ros1: bool) -> None:
-        self.path = path
-        self.ros1 = ros1
-        self.notes: list[str] = []  # warnings gathered while reading (fallbacks taken)
-        self._stores: dict[int, Typestore] = {}
-        self._default: Typestore | None = None
-
-    @abstractmethod
-    def connections(self) -> list[Connection]: ...
-
-    @abstractmethod
-    def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]: ...
-
-    def close(self) -> None:  # noqa: B027 - optional hook
-        """Release the files; the base holds none."""
-
-    def channels(self) -> dict[str, Channel]:
-        by_topic: dict[str, list[Connection]] = {}
-        for c in self.connections():
-            by_topic.setdefault(c.topic, []).append(c)
-        out: dict[str, Channel] = {}
-        for topic in sorted(by_topic):
-            conns = by_topic[topic]
-            types = tuple(dict.fromkeys(c.msgtype for c in conns))
-            out[topic] = Channel(topic, types[0], types, sum(c.msgcount for c in conns))
-        return out
-
-    def _topic_conns(self, topic: str) -> list[Connection]:
-        return [c for c in self.connections() if c.topic == topic]
-
-    def messages(self, topic: str) -> Iterator[tuple[int, str, Decode, bytes]]:
-        """(receive_ns, msgtype, decode, rawdata) of every message on `topic`, in time order."""
-        conns = self._topic_conns(topic)
-        decoders: dict[int, tuple[str, Decode]] = {}
-        try:
-            for conn, ns, raw in self.raw(conns):
-                key = id(conn)
-                if key not in decoders:
-                    decoders[key] = (conn.msgtype, self.decoder(conn))
-                msgtype, decode = decoders[key]
-                yield ns, msgtype, decode, raw
-        except TopicError:
-            raise
-        except Exception as err:  # any reader failure mid-topic costs this topic only
-            raise TopicError(f"cannot read messages: {_brief(err)}") from err
-
-    def typestore(self, conn: Connection) -> Typestore:
-        """The connection's own types (its embedded definition) or the project default."""
-        key = id(conn)
-        if key not in self._stores:
-            self._stores[key] = self._build_store(conn)
-        return self._stores[key]
-
-    def _build_store(self, conn: Connection) -> Typestore:
-        fmt = conn.msgdef.format
-        if fmt == MessageDefinitionFormat.NONE:
-            if self._default is None:
-                self._default = make_typestore(self.ros1)
-            if conn.msgtype not in self._default.fielddefs:
-                raise TopicError(f"type {conn.msgtype} has no definition in the log")
-            return self._default
-        try:
-            if fmt == MessageDefinitionFormat.MSG:
-                types = get_types_from_msg(conn.msgdef.data, conn.msgtype)
-            else:
-                types = _idl_types(conn.msgdef.data)
-            store = get_typestore(Stores.EMPTY)
-            store.register(types)
-        except Exception as err:
-            raise TopicError(
-                f"cannot parse the definition of {conn.msgtype}: {_brief(err)}"
-            ) from err
-        if conn.msgtype not in store.fielddefs:
-            raise TopicError(f"the log's definition does not define {conn.msgtype}")
-        return store
-
-    def decoder(self, conn: Connection) -> Decode:
-        store = self.typestore(conn)
-        msgtype = conn.msgtype
-        if self.ros1:
-            return lambda raw: store.deserialize_ros1(raw, msgtype)
-        return lambda raw: store.deserialize_cdr(raw, msgtype)
-
-
-def _idl_types(data: str) -> dict[str, Any]:
-    sep = "=" * 80 + "\n"
-    if not data.startswith(f"{sep}IDL: "):
-        return dict(get_types_from_idl(data))
-    types: dict[str, Any] = {}
-    for part in data.split(sep)[1:]:
-        _, idl = part.split("\n", 1)
-        types.update(get_types_from_idl(idl))
-    return types
-
-
-def _brief(err: BaseException) -> str:
-    """One line describing `err` (type and first line of its message)."""
-    text = str(err).strip().splitlines()
-    return f"{type(err).__name__}: {text[0]}" if text else type(err).__name__
+from audit.ingest.container import (
+    MCAP_MAGIC_PREFIX,
+    ROS1_MAGIC,
+    SQLITE_MAGIC,
+    Container,
+    Decode,
+    brief,
+)
+from audit.ingest.recover import recover_db3, recover_mcap, recover_ros1, sqlite_pages_missing
 
 
 class _ReaderContainer(Container):
@@ -181,7 +67,7 @@ def _open_reader(path: Path, ros1: bool) -> Any:
         reader = Reader1(path) if ros1 else Reader2(path)
         reader.open()
     except Exception as err:
-        raise IngestError(f"{path}: cannot open the log: {_brief(err)}") from err
+        raise IngestError(f"{path}: cannot open the log: {brief(err)}") from err
     return reader
 
 
@@ -245,9 +131,6 @@ class Rosbag2Folder(Container):
                 c.close()
 
 
-# --- the registry ------------------------------------------------------------------------
-
-
 @dataclass(frozen=True)
 class Format:
     name: str
@@ -293,8 +176,6 @@ def _open_ros1(path: Path) -> Container:
     try:
         return _ReaderContainer(path, _open_reader(path, ros1=True), ros1=True)
     except IngestError as err:
-        from audit.ingest.recover import ROS1_MAGIC, recover_ros1
-
         if not _head(path, len(ROS1_MAGIC) + 1).startswith(ROS1_MAGIC):
             raise
         return _recovered(err, lambda: recover_ros1(path, "its index is missing or damaged"))
@@ -307,13 +188,11 @@ def _open_rosbag2(path: Path) -> Container:
 
 @register_format("mcap", lambda p: _is_file(p, ".mcap"))
 def _open_mcap(path: Path) -> Container:
-    if not _head(path, 8).startswith(b"\x89MCAP"):
+    if not _head(path, 8).startswith(MCAP_MAGIC_PREFIX):
         raise IngestError(f"{path}: not an MCAP file (bad magic)")
     try:
         return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
     except IngestError as err:
-        from audit.ingest.recover import recover_mcap
-
         return _recovered(err, lambda: recover_mcap(path, "its summary or footer is missing"))
 
 
@@ -328,8 +207,6 @@ def _recovered(err: IngestError, recover: Callable[[], Container]) -> Container:
 
 @register_format("db3", lambda p: _is_file(p, ".db3"))
 def _open_db3(path: Path) -> Container:
-    from audit.ingest.recover import SQLITE_MAGIC, recover_db3, sqlite_pages_missing
-
     if not _head(path).startswith(SQLITE_MAGIC):
         raise IngestError(f"{path}: not an SQLite (.db3) file")
 
@@ -340,8 +217,8 @@ def _open_db3(path: Path) -> Container:
         if missing:
             raise sqlite3.DatabaseError(f"{missing} pages missing at the end")
     except sqlite3.Error as err:
-        why = f"SQLite cannot read it ({_brief(err)})"
-        error = IngestError(f"{path}: damaged SQLite file: {_brief(err)}")
+        why = f"SQLite cannot read it ({brief(err)})"
+        error = IngestError(f"{path}: damaged SQLite file: {brief(err)}")
         return _recovered(error, lambda: recover_db3(path, why))
     return _ReaderContainer(path, _open_reader(path, ros1=False), ros1=False)
 

@@ -14,8 +14,9 @@ import pandas as pd
 from audit.errors import IngestError
 from audit.ingest import decode as dec
 from audit.ingest.align import carried_forward, expand_rows, nearest_within, unmatched
+from audit.ingest.container import Channel, Container, TopicError, brief
 from audit.ingest.fastobjects import FastObjectAcc, fast_layout
-from audit.ingest.formats import Channel, Container, TopicError, _brief, open_container
+from audit.ingest.formats import open_container
 from audit.ingest.geometry import (
     approximate_junctions,
     empty_lights,
@@ -109,7 +110,7 @@ def read_log(
     except IngestError:
         raise
     except Exception as err:  # a bug or an unforeseen reader failure: still one clear line
-        raise IngestError(f"{p}: cannot read the log: {_brief(err)}") from err
+        raise IngestError(f"{p}: cannot read the log: {brief(err)}") from err
     finally:
         container.close()
 
@@ -145,7 +146,7 @@ def _channels(container: Container, path: Path) -> dict[str, Channel]:
     try:
         return container.channels()
     except Exception as err:
-        raise IngestError(f"{path}: cannot list the log's topics: {_brief(err)}") from err
+        raise IngestError(f"{path}: cannot list the log's topics: {brief(err)}") from err
 
 
 def _missing_ego(path: Path, topic: str, channels: Mapping[str, Channel]) -> str:
@@ -228,12 +229,12 @@ def _fill(container: Container, result: _Read, ticker: _Ticker) -> None:
             msg = decode(raw)
         except Exception as err:  # a message that does not decode costs that message only
             result.failed += 1
-            first_failure = first_failure or _brief(err)
+            first_failure = first_failure or brief(err)
             continue
         try:
             acc.add(msg, ns)
         except (AttributeError, TypeError, ValueError) as err:
-            result.error = f"messages do not fit role {result.role.value}: {_brief(err)}"
+            result.error = f"messages do not fit role {result.role.value}: {brief(err)}"
             return
     if result.failed and not len(acc):
         result.error = f"all {result.failed} messages failed to decode ({first_failure})"
