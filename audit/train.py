@@ -43,10 +43,10 @@ from perception.calibration import (
 )
 from perception.config import ModelConfig, Task
 from perception.raster import RASTER_CHANNELS, Pose, RasterSpec, rasterize
-from perception.registry import DENSITY_KEY
 from perception.train import EpochStats, TrainConfig, TrainReport, split_indices
 from perception.train import train_behaviour_model as _train_behaviour
 from perception.train import train_light_model as _train_light
+from perception.weights import DENSITY_KEY
 
 Say = Callable[[str], None]
 BLOCK_FRAMES = 100  # validation holds out whole blocks of frames: neighbours are near-twins

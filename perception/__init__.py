@@ -3,9 +3,10 @@
 from perception import load_light_model
 pred = load_light_model("tl_evidential").predict(images_bgr)   # LightPrediction
 
-The names below are imported on first use (PEP 562), so `import perception.train_config` or
-`from perception.errors import ModelError` does not pay for torch (about 2 s); the registry
-registers the shipped models (perception.zoo) before its first lookup.
+The public names are listed once, in `_PUBLIC` (module -> names); they are imported on first
+use (PEP 562), so `import perception.train_config` or `from perception.errors import
+ModelError` does not pay for torch (about 2 s). The block for type checkers repeats them as
+imports, and tests/test_layers.py checks that it says the same as `_PUBLIC`.
 """
 
 from __future__ import annotations
@@ -13,94 +14,64 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-if TYPE_CHECKING:  # the same names, eagerly, for type checkers
-    from perception.calibration import calibrated_threshold, uncertainty_calibration
-    from perception.config import ModelConfig, Task
-    from perception.density import FeatureDensity
-    from perception.errors import ModelError
-    from perception.models import (
-        BehaviourModel,
-        BehaviourPrediction,
-        LightModel,
-        LightPrediction,
-        Model,
-        Prediction,
-        resize_images,
-        set_threads,
-    )
-    from perception.registry import (
-        create_model,
-        default_config,
-        list_models,
-        load_behaviour_model,
-        load_light_model,
-        load_model,
-        register_model,
-        save_density,
-        save_model,
-    )
-
-_WHERE = {
-    "calibrated_threshold": "calibration",
-    "uncertainty_calibration": "calibration",
-    "ModelConfig": "config",
-    "Task": "config",
-    "FeatureDensity": "density",
-    "ModelError": "errors",
-    **dict.fromkeys(
-        (
-            "BehaviourModel",
-            "BehaviourPrediction",
-            "LightModel",
-            "LightPrediction",
-            "Model",
-            "Prediction",
-            "resize_images",
-            "set_threads",
-        ),
-        "models",
+_PUBLIC: dict[str, tuple[str, ...]] = {
+    "calibration": ("calibrated_threshold", "uncertainty_calibration"),
+    "config": ("ModelConfig", "Task"),
+    "density": ("FeatureDensity",),
+    "errors": ("ModelError",),
+    "models": (
+        "BehaviourModel",
+        "BehaviourPrediction",
+        "LightModel",
+        "LightPrediction",
+        "Model",
+        "Prediction",
+        "resize_images",
+        "set_threads",
     ),
-    **dict.fromkeys(
-        (
-            "create_model",
-            "default_config",
-            "list_models",
-            "load_behaviour_model",
-            "load_light_model",
-            "load_model",
-            "register_model",
-            "save_density",
-            "save_model",
-        ),
-        "registry",
+    "registry": ("create_model", "default_config", "list_models", "register_model"),
+    "weights": (
+        "load_behaviour_model",
+        "load_light_model",
+        "load_model",
+        "save_density",
+        "save_model",
     ),
 }
 
-__all__ = [
-    "BehaviourModel",
-    "BehaviourPrediction",
-    "FeatureDensity",
-    "LightModel",
-    "LightPrediction",
-    "Model",
-    "ModelConfig",
-    "ModelError",
-    "Prediction",
-    "Task",
-    "calibrated_threshold",
-    "create_model",
-    "default_config",
-    "list_models",
-    "load_behaviour_model",
-    "load_light_model",
-    "load_model",
-    "register_model",
-    "resize_images",
-    "save_density",
-    "save_model",
-    "set_threads",
-    "uncertainty_calibration",
-]
+if TYPE_CHECKING:  # the same names, eagerly, for type checkers (`X as X`: re-exported)
+    from perception.calibration import calibrated_threshold as calibrated_threshold
+    from perception.calibration import uncertainty_calibration as uncertainty_calibration
+    from perception.config import ModelConfig as ModelConfig
+    from perception.config import Task as Task
+    from perception.density import (
+        FeatureDensity as FeatureDensity,
+    )
+    from perception.errors import (
+        ModelError as ModelError,
+    )
+    from perception.models import BehaviourModel as BehaviourModel
+    from perception.models import BehaviourPrediction as BehaviourPrediction
+    from perception.models import LightModel as LightModel
+    from perception.models import LightPrediction as LightPrediction
+    from perception.models import Model as Model
+    from perception.models import Prediction as Prediction
+    from perception.models import resize_images as resize_images
+    from perception.models import set_threads as set_threads
+    from perception.registry import create_model as create_model
+    from perception.registry import default_config as default_config
+    from perception.registry import list_models as list_models
+    from perception.registry import register_model as register_model
+    from perception.weights import load_behaviour_model as load_behaviour_model
+    from perception.weights import load_light_model as load_light_model
+    from perception.weights import load_model as load_model
+    from perception.weights import save_density as save_density
+    from perception.weights import save_model as save_model
+
+_WHERE = {name: module for module, names in _PUBLIC.items() for name in names}
+__all__ = sorted(_WHERE)
+
+__all__ = sorted(_WHERE)
 
 
 def __getattr__(name: str) -> Any:

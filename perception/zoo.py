@@ -1,6 +1,9 @@
-"""The models the project ships, registered by name (`audit list-models`)."""
+"""The models the project ships: (default config, network builder) pairs, plain data that
+`perception.registry` registers by name (`audit list-models`)."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 from torch import nn
 
@@ -8,7 +11,6 @@ from perception.config import ModelConfig, Task
 from perception.models import LIGHT_LABELS
 from perception.nets import CompactResNeXt, LightNet
 from perception.raster import RASTER_CHANNELS, RASTER_SIZE_PX
-from perception.registry import register_model
 
 # The paper's six event classes (datalog.vocab.Behaviour values; perception imports no project
 # package, so the names are repeated here and travel in each model's config).
@@ -22,48 +24,51 @@ BEHAVIOUR_LABELS = (
 )
 
 
+NetBuilder = Callable[[ModelConfig], nn.Module]
+
+
 def _int(cfg: ModelConfig, key: str, default: int) -> int:
     return int(cfg.arch.get(key, default))
 
 
-@register_model(
-    ModelConfig(
-        name="tl_evidential",
-        task=Task.TRAFFIC_LIGHT,
-        input_channels=3,
-        input_height=96,
-        input_width=128,
-        mean=(0.45, 0.45, 0.45),  # BGR order, like the camera images
-        std=(0.25, 0.25, 0.25),
-        label_names=LIGHT_LABELS,
-        arch={"net": "LightNet", "width": 16, "color": "bgr"},
-    )
+TL_EVIDENTIAL = ModelConfig(
+    name="tl_evidential",
+    task=Task.TRAFFIC_LIGHT,
+    input_channels=3,
+    input_height=96,
+    input_width=128,
+    mean=(0.45, 0.45, 0.45),  # BGR order, like the camera images
+    std=(0.25, 0.25, 0.25),
+    label_names=LIGHT_LABELS,
+    arch={"net": "LightNet", "width": 16, "color": "bgr"},
 )
+
+
 def tl_evidential(cfg: ModelConfig) -> nn.Module:
     return LightNet(cfg.input_channels, cfg.n_classes, width=_int(cfg, "width", 16))
 
 
-@register_model(
-    ModelConfig(
-        name="behaviour_resnext",
-        task=Task.BEHAVIOUR,
-        input_channels=len(RASTER_CHANNELS),
-        input_height=RASTER_SIZE_PX,
-        input_width=RASTER_SIZE_PX,
-        mean=(0.0,) * len(RASTER_CHANNELS),
-        std=(1.0,) * len(RASTER_CHANNELS),
-        label_names=BEHAVIOUR_LABELS,
-        arch={
-            "net": "CompactResNeXt",
-            "stem_width": 32,
-            "stages": 3,
-            "blocks_per_stage": 1,
-            "cardinality": 8,
-            "channels": ",".join(RASTER_CHANNELS),
-            "resolution_m": 0.5,
-        },
-    )
+BEHAVIOUR_RESNEXT = ModelConfig(
+    name="behaviour_resnext",
+    task=Task.BEHAVIOUR,
+    input_channels=len(RASTER_CHANNELS),
+    input_height=RASTER_SIZE_PX,
+    input_width=RASTER_SIZE_PX,
+    mean=(0.0,) * len(RASTER_CHANNELS),
+    std=(1.0,) * len(RASTER_CHANNELS),
+    label_names=BEHAVIOUR_LABELS,
+    arch={
+        "net": "CompactResNeXt",
+        "stem_width": 32,
+        "stages": 3,
+        "blocks_per_stage": 1,
+        "cardinality": 8,
+        "channels": ",".join(RASTER_CHANNELS),
+        "resolution_m": 0.5,
+    },
 )
+
+
 def behaviour_resnext(cfg: ModelConfig) -> nn.Module:
     return CompactResNeXt(
         cfg.input_channels,
@@ -73,3 +78,10 @@ def behaviour_resnext(cfg: ModelConfig) -> nn.Module:
         blocks_per_stage=_int(cfg, "blocks_per_stage", 1),
         cardinality=_int(cfg, "cardinality", 8),
     )
+
+
+# the shipped models, in the order they are registered
+SHIPPED: tuple[tuple[ModelConfig, NetBuilder], ...] = (
+    (TL_EVIDENTIAL, tl_evidential),
+    (BEHAVIOUR_RESNEXT, behaviour_resnext),
+)

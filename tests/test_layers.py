@@ -60,3 +60,19 @@ def test_imports_point_down(path: Path) -> None:
     for module, owners in OWNERS.items():
         if module in imported:
             assert rel.startswith(owners), f"{rel} imports {module}; only {owners} may"
+
+
+def test_perception_lists_its_public_names_once() -> None:
+    """`perception._PUBLIC` is the list; the block for type checkers must say the same."""
+    import perception
+
+    tree = ast.parse((ROOT / "perception" / "__init__.py").read_text(encoding="utf-8"))
+    checked: dict[str, set[str]] = {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) == "TYPE_CHECKING":
+            for imp in node.body:
+                assert isinstance(imp, ast.ImportFrom) and imp.module
+                module = imp.module.removeprefix("perception.")
+                checked.setdefault(module, set()).update(a.name for a in imp.names)
+    assert checked == {m: set(names) for m, names in perception._PUBLIC.items()}
+    assert perception.__all__ == sorted(n for names in perception._PUBLIC.values() for n in names)

@@ -74,7 +74,7 @@ def test_a_density_of_the_wrong_width_is_refused_on_load(tmp_path: Path) -> None
     import json
     import shutil
 
-    from perception.registry import WEIGHTS_DIR, load_light_model
+    from perception.weights import WEIGHTS_DIR, load_light_model
 
     for path in WEIGHTS_DIR.glob("tl_evidential.*"):
         shutil.copy(path, tmp_path)

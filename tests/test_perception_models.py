@@ -24,7 +24,7 @@ from perception import (
     save_model,
 )
 from perception.errors import ModelError
-from perception.registry import WEIGHTS_DIR, weights_paths
+from perception.weights import WEIGHTS_DIR, weights_paths
 
 
 def _inputs(cfg: ModelConfig, n: int, seed: int = 0) -> np.ndarray:

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from audit.cli import main
-from perception.registry import WEIGHTS_DIR
+from perception.weights import WEIGHTS_DIR
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
 BAG = SAMPLES / "clean_grid.bag"
