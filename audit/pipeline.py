@@ -651,7 +651,10 @@ def run_audit(
             raise RunStopped(str(err), list(outcomes)) from err
         outcomes.append(outcome)
         if progress is not None:
-            progress.finish(outcome)
+            try:  # a stop that lands while the log's line is printed: the log is done
+                progress.finish(outcome)
+            except KeyboardInterrupt as err:
+                raise RunInterrupted(list(outcomes)) from err
     return outcomes
 
 
