@@ -28,7 +28,7 @@ class EvaluationError(AuditError):
 
 class RunStopped(AuditError):
     """An error that is the same for every log (config, rule pack, model) stopped a run of
-    several logs; `outcomes` are those finished before it (`audit.pipeline.run_audit`)."""
+    several logs; `outcomes` are those finished before it (`audit.run.runner.run_audit`)."""
 
     def __init__(self, message: str, outcomes: list[Any]) -> None:
         super().__init__(message)

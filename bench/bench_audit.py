@@ -27,7 +27,7 @@ from asp import to_asp  # noqa: E402
 
 from audit.config import AuditConfig  # noqa: E402
 from audit.ingest import read_log  # noqa: E402
-from audit.pipeline import audit_bag, write_options  # noqa: E402
+from audit.run.pipeline import audit_bag, write_options  # noqa: E402
 from audit.signals import build_clusters, build_events, build_facts  # noqa: E402
 from datalog import load_pack  # noqa: E402
 from reports import write_reports  # noqa: E402

@@ -13,7 +13,8 @@ import pytest
 
 from audit.config import AuditConfig, build_config, config_from_mapping
 from audit.errors import ConfigError
-from audit.pipeline import _frames_to_reason, audit_bag, merge_gap_frames
+from audit.run.claims import frames_to_reason as _frames_to_reason
+from audit.run.pipeline import audit_bag, merge_gap_frames
 from audit.run.run_summary import write_json_atomic as _write_json_atomic
 from reports.errors import ReportError
 

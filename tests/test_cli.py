@@ -225,10 +225,10 @@ def test_an_audit_without_perception_never_loads_torch(tmp_path: Path) -> None:
 def test_a_run_stopped_midway_still_lists_what_was_done(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    import audit.pipeline
+    import audit.run.pipeline
     from audit.errors import ConfigError
 
-    real = audit.pipeline.audit_bag
+    real = audit.run.pipeline.audit_bag
     calls: list[Path] = []
 
     def second_fails(path: Path, *args: object, **kwargs: object) -> object:
@@ -237,7 +237,7 @@ def test_a_run_stopped_midway_still_lists_what_was_done(
             raise ConfigError("model x: weights not found")
         return real(path, *args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(audit.pipeline, "audit_bag", second_fails)
+    monkeypatch.setattr(audit.run.pipeline, "audit_bag", second_fails)
     logs = [SAMPLES / "clean_grid.bag", SAMPLES / "town_grid_100.bag", SAMPLES / "clean_grid.mcap"]
     assert main([*map(str, logs), "--out", str(tmp_path), "--quiet"]) == 2
     _one_error_line(capsys.readouterr().err)

@@ -226,7 +226,7 @@ def test_both_modes_from_one_run_equal_two_separate_audits() -> None:
     import dataclasses
 
     from audit.config import AuditConfig, PerceptionConfig
-    from audit.pipeline import audit_bag, audit_bag_modes
+    from audit.run.pipeline import audit_bag, audit_bag_modes
 
     cfg = AuditConfig(perception=PerceptionConfig(enabled=True))
     cfg = dataclasses.replace(cfg, report=dataclasses.replace(cfg.report, birdseye=False))

@@ -54,14 +54,9 @@ def eval_cmd(args: argparse.Namespace) -> int:
     import pandas as pd
 
     from audit.evaluate import read_manifest, score_incidents, total_rows, write_eval
-    from audit.pipeline import (
-        OFFLINE_LIGHT_SOURCE,
-        BagOutcome,
-        audit_bag,
-        audit_bag_modes,
-        output_names,
-        write_options,
-    )
+    from audit.run.claims import OFFLINE_LIGHT_SOURCE
+    from audit.run.pipeline import audit_bag, audit_bag_modes, write_options
+    from audit.run.runner import BagOutcome, output_names
     from reports import write_reports
 
     cfg = build_config(args)
@@ -134,7 +129,7 @@ def _frame_eval(
 ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Frame-level red-light scores in both invocation modes (the paper's Tables 1 and 3)."""
     from audit.evaluate import light_frame_rows, uncertainty_split
-    from audit.pipeline import OFFLINE_LIGHT_SOURCE
+    from audit.run.claims import OFFLINE_LIGHT_SOURCE
 
     rows: list[dict[str, Any]] = []
     data = result.light_eval

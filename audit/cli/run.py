@@ -134,7 +134,6 @@ def find_logs(args: argparse.Namespace) -> list[Path]:
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", setup_run)
 def run(args: argparse.Namespace) -> int:
     from audit.errors import RunInterrupted, RunStopped
-    from audit.pipeline import run_audit
     from audit.run import interrupt
     from audit.run.run_summary import (
         bag_entry,
@@ -142,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
         write_run_summary,
         write_stopped_summary,
     )
+    from audit.run.runner import run_audit
 
     cfg = build_config(args)
     logs = find_logs(args)

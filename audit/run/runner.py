@@ -1,0 +1,234 @@
+"""Many logs: audit each and write its folder, one after another or in a process pool.
+
+`audit_and_write(path, cfg, out, name) -> BagOutcome` is the unit: one log, audited and
+written; `run_audit` maps it over the logs here (`jobs` > 1: a spawn pool), and a distributed
+executor (Ray) would map the same function over a fleet's logs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+from audit.config import AuditConfig
+from audit.errors import IngestError, RunInterrupted, RunStopped, one_line_errors
+from audit.run import pipeline
+from audit.run.pipeline import AuditResult, Progress, write_options
+from reports import write_reports
+from reports.errors import ReportError
+
+
+@dataclass(frozen=True)
+class BagOutcome:
+    path: Path
+    result: AuditResult | None
+    error: str = ""
+    written: tuple[Path, ...] = ()
+
+
+def output_names(paths: Sequence[Path]) -> list[str]:
+    """One output folder name per log: its name without extension, made unique within a run
+    (`town.bag` and `town.mcap` become `town-bag` and `town-mcap`)."""
+    stems = [p.stem if p.is_file() else p.name for p in paths]  # as ingest names a log
+    names = []
+    for path, stem in zip(paths, stems):
+        name = stem
+        if stems.count(stem) > 1:
+            name = f"{stem}-{path.suffix.lstrip('.') or 'dir'}"
+        base, i = name, 2
+        while name in names:
+            name, i = f"{base}-{i}", i + 1
+        names.append(name)
+    return names
+
+
+class ProgressSink(Protocol):
+    def start(self, path: Path) -> None: ...
+    def __call__(self, stage: str) -> None: ...
+    def finish(self, outcome: BagOutcome) -> None: ...  # each log as it ends, ok or failed
+
+
+def run_audit(
+    paths: Sequence[Path],
+    cfg: AuditConfig,
+    out: Path,
+    progress: ProgressSink | None = None,
+    *,
+    jobs: int = 1,
+) -> list[BagOutcome]:
+    """Audit every log and write its reports; the outcomes come back in the order of `paths`.
+
+    A log that cannot be read or reported costs that log (its outcome carries the one-line
+    error). A config, rule-pack or model error is the same for every log: it stops the run as
+    `RunStopped`, which carries the outcomes of the logs finished before it.
+
+    `jobs` > 1 audits that many logs at once, each in its own process (`audit_and_write`, the
+    unit a distributed runner would map over the logs); stages are not reported then, only
+    each log's `start` and `finish` as it ends, and each log's reasoning runs in its own
+    process (`workers` = 1).
+    """
+    names = output_names(paths)
+    if jobs > 1 and len(paths) > 1:
+        return _run_parallel(paths, names, cfg, out, progress, jobs)
+    outcomes: list[BagOutcome] = []
+    for path, name in zip(paths, names):
+        if progress is not None:
+            progress.start(path)
+        try:
+            outcome = audit_and_write(path, cfg, out, name, progress)
+        except KeyboardInterrupt as err:
+            raise RunInterrupted(list(outcomes)) from err
+        except Exception as err:
+            if not isinstance(err, one_line_errors()):
+                raise
+            raise RunStopped(str(err), list(outcomes)) from err
+        outcomes.append(outcome)
+        if progress is not None:
+            try:  # a stop that lands while the log's line is printed: the log is done
+                progress.finish(outcome)
+            except KeyboardInterrupt as err:
+                raise RunInterrupted(list(outcomes)) from err
+    return outcomes
+
+
+def audit_and_write(
+    path: Path,
+    cfg: AuditConfig,
+    out: Path,
+    name: str,
+    progress: Progress | None = None,
+    *,
+    torch_threads: int | None = None,
+) -> BagOutcome:
+    """One log: audit it and write its report folder. An unreadable log or an unwritable
+    report is its outcome's error; a config, rule-pack or model error is raised.
+    `torch_threads` caps the model's CPU threads (a worker among several on one machine)."""
+    if torch_threads is not None and cfg.perception.enabled:
+        from perception import set_threads
+
+        set_threads(torch_threads)
+    try:
+        # looked up on the module: a test replaces it there
+        result = pipeline.audit_bag(path, cfg, progress, bag_name=name)
+        written = write_reports(out, result.report, options=write_options(cfg))
+    except (IngestError, ReportError) as err:
+        return BagOutcome(path, None, error=str(err))
+    return BagOutcome(path, result, written=tuple(written))
+
+
+def _run_parallel(
+    paths: Sequence[Path],
+    names: Sequence[str],
+    cfg: AuditConfig,
+    out: Path,
+    progress: ProgressSink | None,
+    jobs: int,
+) -> list[BagOutcome]:
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+
+    from audit.run import interrupt
+
+    one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit now
+    threads = max(1, (os.cpu_count() or 1) // jobs)  # the cores shared out, not oversubscribed
+    done: dict[int, BagOutcome] = {}
+    stop: BaseException | None = None
+    # spawn, not fork: a fresh interpreter per worker shares no torch or pyDatalog state
+    pool = ProcessPoolExecutor(
+        jobs, mp_context=multiprocessing.get_context("spawn"), initializer=interrupt.install_worker
+    )
+    pending: dict[Future[BagOutcome | None], int] = {}
+
+    def collect(future: Future[BagOutcome | None], i: int) -> None:
+        outcome = future.result()
+        if outcome is None:  # the worker was stopped before it finished this log
+            return
+        done[i] = outcome  # a log already running when the run stopped still counts
+        if progress is not None:
+            progress.start(paths[i])
+            progress.finish(outcome)
+
+    with interrupt.deferred(), _shut_down_after(pool):
+        try:
+            for i, (path, name) in enumerate(zip(paths, names)):
+                pending[pool.submit(_worker_job, path, one, out, name, threads)] = i
+            while pending:
+                if interrupt.requested():
+                    raise KeyboardInterrupt
+                finished, _ = wait(pending, timeout=POLL_S, return_when=FIRST_COMPLETED)
+                for future in sorted(finished, key=lambda f: pending[f]):
+                    i = pending.pop(future)
+                    if future.cancelled():
+                        continue
+                    err = future.exception()
+                    if err is not None:
+                        if stop is None:  # the first stops the run: start no other log
+                            stop = err
+                            for rest in pending:
+                                rest.cancel()
+                        continue
+                    collect(future, i)
+        except KeyboardInterrupt as err:
+            # stop now, not when the running logs end: each worker unwinds the log it is on
+            # and says so; what came back whole is listed as done
+            _wind_down(pool, list(pending))
+            for future, i in sorted(pending.items(), key=lambda kv: kv[1]):
+                if future.done() and not future.cancelled() and future.exception() is None:
+                    collect(future, i)
+            raise RunInterrupted([done[k] for k in sorted(done)]) from err
+    if stop is not None:
+        if not isinstance(stop, one_line_errors()):
+            raise stop
+        raise RunStopped(str(stop), [done[k] for k in sorted(done)]) from stop
+    return [done[i] for i in range(len(paths))]
+
+
+@contextlib.contextmanager
+def _shut_down_after(pool: Any) -> Iterator[None]:
+    """The pool is shut down however the run ends (a stopped run has cancelled its queue and
+    ended its workers already; shutting down again is a no-op then)."""
+    try:
+        yield
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+POLL_S = 0.2  # how often the parallel run looks for a stop request (SIGINT, SIGTERM)
+WIND_DOWN_S = 30.0  # how long stopped workers get to unwind before they are killed
+
+
+def _worker_job(
+    path: Path, cfg: AuditConfig, out: Path, name: str, threads: int
+) -> BagOutcome | None:
+    """`audit_and_write` in a --jobs worker; None when the run was stopped before the log was
+    done (`audit.run.interrupt.run_stoppable`)."""
+    from audit.run import interrupt
+
+    return interrupt.run_stoppable(
+        lambda: audit_and_write(path, cfg, out, name, torch_threads=threads)
+    )
+
+
+def _wind_down(pool: Any, running: Sequence[Any]) -> None:
+    """Cancel the logs not started, tell each worker to stop (SIGTERM: it unwinds the log it
+    is on, then answers every job with None) and wait for their answers; a pool that has not
+    answered within WIND_DOWN_S is killed."""
+    from concurrent.futures import wait
+
+    workers = list((getattr(pool, "_processes", None) or {}).values())  # no public handle
+    # cancelled here, not by shutdown's cancel_futures, which does it later in the pool's own
+    # thread: a future cancelled that way never wakes `wait`
+    started = [f for f in running if not f.cancel()]
+    pool.shutdown(wait=False)
+    for proc in workers:
+        proc.terminate()
+    if wait(started, timeout=WIND_DOWN_S).not_done:
+        for proc in workers:
+            proc.kill()
+    for proc in workers:
+        proc.join()
