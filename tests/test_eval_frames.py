@@ -7,7 +7,8 @@ import math
 import pandas as pd
 import pytest
 
-from audit.evaluate import EvaluationError, score_frames, verdict_series
+from audit.errors import EvaluationError
+from audit.scoring.frames import score_frames, verdict_series
 from datalog.findings import FrameVerdict
 
 
@@ -58,7 +59,7 @@ def test_verdicts_give_baseline_and_hybrid_series() -> None:
 
 
 def test_pooled_rows_score_every_log_as_one_set() -> None:
-    from audit.evaluate import (
+    from audit.scoring.frames import (
         POOLED,
         f1_gain_retention,
         light_frame_rows,

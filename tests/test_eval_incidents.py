@@ -8,15 +8,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from audit.evaluate import (
-    EVAL_COLUMNS,
-    MANIFEST_COLUMNS,
-    EvaluationError,
-    match_findings,
-    read_manifest,
-    score_findings,
-    write_eval,
-)
+from audit.errors import EvaluationError
+from audit.scoring.incidents import EVAL_COLUMNS, match_findings, score_findings
+from audit.scoring.manifest import MANIFEST_COLUMNS, read_manifest
+from audit.scoring.write import write_eval
 from datalog.findings import Finding
 from reports import BagReport, load, write_reports
 

@@ -53,13 +53,11 @@ def _modules() -> list[Path]:
 FLOORS: tuple[tuple[str, ...], ...] = (
     ("audit.__main__",),
     ("audit.cli",),  # the entry point and one module per command
-    ("audit.train",),  # training glue: datasets from logs, then perception's trainer
-    ("audit.sim",),  # the simulator (its manifests use evaluate's error kinds)
-    ("audit.evaluate",),  # scoring, and the eval loop over audit.run
-    ("audit.run",),  # one log (pipeline), many logs (runner), what a run leaves
+    ("audit.evaluate", "audit.train"),  # the eval loop; training glue
+    ("audit.datasets", "audit.run"),  # training datasets; one log, many logs, what a run leaves
     ("audit.signals",),
-    ("audit.config", "audit.scenes"),
-    ("audit.ingest",),
+    ("audit.config", "audit.scenes", "audit.sim"),
+    ("audit.ingest", "audit.scoring"),  # logs to tables; manifests and scores
     ("audit.errors", "audit.findings"),
     ("audit.train_args", "reports"),
     ("audit", "audit.atomic", "datalog", "perception"),

@@ -10,15 +10,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from audit.datasets import behaviour_samples, light_dataset, red_labels
 from audit.errors import ConfigError, IngestError
 from audit.ingest.tables import DEFAULT_TOPICS, LogTables, Role
-from audit.train import (
-    behaviour_samples,
-    light_dataset,
-    red_labels,
-    run_train,
-    train_command,
-)
+from audit.train import run_train, train_command
 from audit.train_args import add_train_arguments
 from perception import ModelError, calibrated_threshold, default_config, load_light_model
 from perception.raster import RASTER_CHANNELS, RasterSpec
@@ -197,9 +192,9 @@ def test_behaviour_samples_are_centred_on_the_event_vehicle() -> None:
 def test_behaviour_labels_come_from_the_answer_key_where_a_log_has_one(tmp_path: Path) -> None:
     import shutil
 
+    from audit.datasets import behaviour_events as _behaviour_events
     from audit.ingest import read_log
     from audit.sim.truth import TruthEvent, behaviours_path, write_behaviours
-    from audit.train import _behaviour_events
     from datalog.vocab import Behaviour
 
     bag = tmp_path / "town.bag"

@@ -50,7 +50,8 @@ def _manifest_for(log: Path, given: Sequence[Path], index: int) -> Path:
 
 @command("eval", "Score findings against a manifest of injected errors.", _setup_eval)
 def eval_cmd(args: argparse.Namespace) -> int:
-    from audit.evaluate import evaluate_logs, f1_gain_retention
+    from audit.evaluate import evaluate_logs
+    from audit.scoring.frames import f1_gain_retention
 
     cfg = build_config(args)
     args.logs = find_logs(args)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from audit.evaluate import MANIFEST_COLUMNS as REQUIRED_MANIFEST_COLUMNS
+from audit.scoring.manifest import MANIFEST_COLUMNS as REQUIRED_MANIFEST_COLUMNS
 from audit.sim.config import SimConfig
 from audit.sim.truth import write_csv
 from audit.sim.world import GREEN, RED, Trace
