@@ -148,7 +148,7 @@ def main() -> None:
     tables = read_log(path, cfg.topics, tolerance_ms=cfg.align.tolerance_ms)
     events = build_events(tables, cfg.signals)
     clusters = build_clusters(events, tables, cfg.clusters)
-    facts = build_facts(tables, events, clusters, cfg)
+    facts = build_facts(tables, events, clusters, cfg.signals)
     packs = [load_pack(name) for name in cfg.rules]
     c_s, theirs = clingo_violations(facts, [p.program for p in packs])
     heads = {r.id: r.head for p in packs for r in p.rule_specs}

@@ -150,7 +150,7 @@ def main() -> None:
     t2 = time.perf_counter()
     clusters = build_clusters(events, tables, cfg.clusters)
     t3 = time.perf_counter()
-    facts = build_facts(tables, events, clusters, cfg)
+    facts = build_facts(tables, events, clusters, cfg.signals)
     t4 = time.perf_counter()
     print(f"log: {tables.n_frames} frames, {len(tables.objects)} object rows")
     print(f"synthesis {t1 - t0:6.2f} s (not part of the layer)")

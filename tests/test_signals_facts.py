@@ -29,7 +29,7 @@ def _facts(scene: Scene, cfg: AuditConfig | None = None, frames: np.ndarray | No
     tables = scene.tables()
     events = build_events(tables, cfg.signals)
     clusters = build_clusters(events, tables, cfg.clusters)
-    facts = build_facts(tables, events, clusters, cfg, frames)
+    facts = build_facts(tables, events, clusters, cfg.signals, frames)
     assert set(facts) == set(SIGNALS)
     for name, rows in facts.items():
         for row in rows:

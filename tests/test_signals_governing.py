@@ -39,7 +39,7 @@ def _facts(tables: LogTables) -> dict[str, list[tuple[int | str, ...]]]:
     cfg = AuditConfig()
     events = build_events(tables, cfg.signals)
     clusters = build_clusters(events, tables, cfg.clusters)
-    return build_facts(tables, events, clusters, cfg)
+    return build_facts(tables, events, clusters, cfg.signals)
 
 
 def _queue_scene(claim: str) -> Scene:

@@ -96,7 +96,7 @@ def _audit(scene: Scene) -> tuple[dict[str, list[tuple[int | str, ...]]], pd.Dat
     tables = scene.tables()
     events = build_events(tables, cfg.signals)
     clusters = build_clusters(events, tables, cfg.clusters)
-    facts = build_facts(tables, events, clusters, cfg)
+    facts = build_facts(tables, events, clusters, cfg.signals)
     return facts, swerve_table(tables, events, clusters, cfg.signals, 100)
 
 

@@ -150,7 +150,7 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     frames = frames_to_reason(tables, cfg, s.uncertainty, s.threshold)
 
     say("signals")
-    facts = build_facts(tables, s.events, s.clusters, cfg, frames=frames)
+    facts = build_facts(tables, s.events, s.clusters, cfg.signals, frames=frames)
     clock.lap("signals")
 
     say("reasoning")

@@ -2,7 +2,7 @@
 
     events = build_events(tables, cfg.signals)          # EVENT_COLUMNS
     clusters = build_clusters(events, tables, cfg.clusters)  # CLUSTER_COLUMNS
-    facts = build_facts(tables, events, clusters, cfg)  # {predicate: [row, ...]} of SIGNALS
+    facts = build_facts(tables, events, clusters, cfg.signals)  # {predicate: [row, ...]}
 
 The ego is the track EGO_TRACK_ID (-1) in events and clusters.
 """

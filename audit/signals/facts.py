@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from audit.config import AuditConfig, SignalConfig
+from audit.config import SignalConfig
 from audit.errors import IngestError
 from audit.ingest.tables import LIGHT_CLAIM_COLUMNS, LogTables
 from audit.signals.geometry import (
@@ -110,7 +110,7 @@ def build_facts(
     tables: LogTables,
     events: pd.DataFrame,
     clusters: pd.DataFrame,
-    cfg: AuditConfig,
+    cfg: SignalConfig,
     frames: np.ndarray | None = None,
 ) -> dict[str, list[Row]]:
     """Rows for every predicate of SIGNALS (an empty list where none holds).
@@ -119,7 +119,7 @@ def build_facts(
     `events` give the obstacle facts where each lane change started and ended
     (`audit.signals.obstacle_facts`).
     """
-    sc = cfg.signals
+    sc = cfg
     period_s = frame_period_s(tables)
     selected = _selected(tables.n_frames, frames)
     ego = _ego_state(tables, sc, period_s)
