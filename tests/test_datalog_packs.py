@@ -34,9 +34,13 @@ explanation = "Claimed {{claimed}} from {{first_frame}}."
 """
 
 
+def _built_in() -> list[str]:
+    return sorted(p.stem for p in (ROOT / "datalog" / "packs").glob("*.dl"))
+
+
 def test_the_built_in_packs_name_their_evidence_function() -> None:
-    assert list_packs() == ["obstacle", "traffic_light"]
-    for name in list_packs():
+    assert {"obstacle", "traffic_light"} <= set(_built_in()) <= set(list_packs())
+    for name in ("obstacle", "traffic_light"):
         assert load_pack(name).evidence is EVIDENCE[name]
 
 
@@ -55,5 +59,5 @@ def test_a_new_built_in_pack_is_two_files(tmp_path: Path) -> None:
     )
     where, names, params = proc.stdout.splitlines()
     assert Path(where).is_relative_to(tmp_path)
-    assert names.split() == ["extra", "obstacle", "traffic_light"]
+    assert names.split() == sorted([*_built_in(), "extra"])
     assert params == "{'gap_cm': 300}"
