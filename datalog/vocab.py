@@ -190,11 +190,11 @@ SIGNALS: dict[str, Predicate] = {
             "within the stop horizon, without crossing it",
         ),
         Predicate(
-            "claim_turns_while_braking",
+            "claim_turns_while_held",
             ("F", "S", "State"),
-            "the ego proceeds at F, and before it crosses the stop line the claim of source S "
-            "last turns to State while the ego brakes for the line (its deceleration would stop "
-            "it before the line): it stopped for what it was shown, then went on the change",
+            "the ego proceeds at F; before it crosses the stop line the claim of source S last "
+            "turns to State; under the claim before that turn the ego was held (it stood, or "
+            "braked on course to stand before the line), and it speeds up again after crossing",
         ),
         Predicate(
             "claim_red_unstoppable",

@@ -137,7 +137,7 @@ def test_claim_turning_green_before_the_crossing(mode: str) -> None:
     scene = Scene(x, np.zeros(N), light_claims={LABELS: claims})
     facts = _facts(scene.tables())
     proceeds = {int(r[0]) for r in facts["ego_proceeds"]}
-    turned = {int(r[0]): str(r[2]) for r in facts["claim_turns_while_braking"]}
+    turned = {int(r[0]): str(r[2]) for r in facts["claim_turns_while_held"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     assert {f for f in proceeds if f < turn}
     if mode == "stopping":
@@ -195,3 +195,23 @@ def test_an_ego_pulling_away_from_a_queue_proceeds_before_it_is_fast() -> None:
     assert slow and min(slow) <= 57  # moving (0.5 m/s) from frame 54 on, 2 m/s only at 64
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     assert slow <= found
+
+
+@pytest.mark.parametrize("turn_after_s", [1.0, 3.0])
+def test_pulling_away_as_the_claim_turns_green_is_held_by_the_red(turn_after_s: float) -> None:
+    # the ego stands 10 m before the line under a red claim and pulls away at 1.5 m/s^2 at
+    # t = 5 s; the claim turns green turn_after_s later, before the ego reaches the line.
+    # Pulling away 1 s before the change is anticipation; 3 s before it, the red held nothing
+    t = np.arange(N) * 0.1
+    ego_x = 78.0 + 0.75 * np.clip(t - 5.0, 0.0, None) ** 2
+    claims = light_claims(N, "red")
+    turn = 50 + round(turn_after_s * 10)
+    claims.loc[claims["frame"] >= turn, "state"] = "green"
+    facts = _facts(Scene(ego_x, np.zeros(N), light_claims={LABELS: claims}).tables())
+    held = {int(r[0]) for r in facts["claim_turns_while_held"]}
+    found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
+    if turn_after_s == 1.0:
+        assert held and found == set()
+    else:
+        assert found and found <= set(range(50, turn))
+        assert held == set()

@@ -72,7 +72,7 @@ from datalog.vocab import SIGNALS, Behaviour, LightState
 Row = tuple[int | str, ...]
 STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
 BRAKE_WINDOW_S = 0.5  # braking for the line: deceleration measured over this window
-REACCEL_S = 2.0  # claim_turns_while_braking: the ego speeds up again within this of crossing
+REACCEL_S = 2.0  # claim_turns_while_held: the ego speeds up again within this of crossing
 JUNCTION_PROBE_PAST_LINE_M = 3.0
 THROUGH_JUNCTION = (
     Behaviour.STRAIGHT.value,
@@ -136,7 +136,7 @@ def build_facts(
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
     proceeds, cross = _crossing(ego, sc, period_s)
     facts["ego_proceeds"] = _ego_proceeds(ego, proceeds, selected)
-    facts["claim_turns_while_braking"] = _claim_turns_while_braking(
+    facts["claim_turns_while_held"] = _claim_turns_while_held(
         tables, ego, sc, cross, period_s, selected
     )
     facts["claim_red_unstoppable"] = _claim_red_unstoppable(tables, ego, sc, selected)
@@ -299,7 +299,7 @@ def _claim_states(claims: pd.DataFrame, n: int) -> np.ndarray:
     return state
 
 
-def _claim_turns_while_braking(
+def _claim_turns_while_held(
     tables: LogTables,
     ego: _Ego,
     sc: SignalConfig,
@@ -307,17 +307,19 @@ def _claim_turns_while_braking(
     period_s: float,
     selected: np.ndarray,
 ) -> list[Row]:
-    """(F, S, State): the ego proceeds at F, and between F and its crossing the claim of S
-    last turns to State at a moment when the ego is braking for the line (within
-    BRAKE_WINDOW_S before the turn), and after the crossing it speeds up again by at least
-    go_speed_mps over its slowest speed: the driver was stopping for what it was shown, then
-    went on when the claim changed. A driver slowing to the speed it takes through the
-    junction (a turn) does not speed up again."""
+    """(F, S, State): the ego proceeds at F; before its crossing the claim of S last turns to
+    State; within lookahead_s before that turn the ego was held by the claim (it stood, or
+    braked for the line: on course to stand before it); and after
+    the crossing it speeds up again by at least go_speed_mps over its slowest speed since.
+    The driver obeyed what it was shown and went on the change, or pulled away as it came
+    (drivers anticipate a change by up to the look-ahead). One that slows only to the speed it
+    takes through the junction (a turn) does not speed up again; one that drove off long
+    before the claim turned was not held by it."""
     n = len(cross)
     frames = np.arange(n)
-    window = frames_for(BRAKE_WINDOW_S, period_s)
     after = frames_for(REACCEL_S, period_s)
-    braking = np.r_[0, np.cumsum(_braking_for_line(ego, period_s))]
+    anticipate = frames_for(sc.lookahead_s, period_s)
+    held = np.r_[0, np.cumsum(_braking_for_line(ego, period_s) | ego.stand)]
     out: list[Row] = []
     for source in sorted(tables.light_claims):
         state = _claim_states(tables.light_claims[source], n)
@@ -326,8 +328,9 @@ def _claim_turns_while_braking(
         pick = selected & (cross >= 0)
         at = np.where(pick, last_turn[np.maximum(cross, 0)], -1)
         pick &= at > frames
-        lo = np.maximum(at - window, 0)
-        pick &= braking[np.maximum(at, 0) + 1] - braking[lo] > 0
+        # held within the look-ahead before the turn (how far a driver anticipates a change)
+        lo = np.maximum(at - anticipate, 0)
+        pick &= held[np.maximum(at, 0)] - held[lo] > 0
         out += [
             (int(f), source, str(state[at[f]]))
             for f in np.flatnonzero(pick)
