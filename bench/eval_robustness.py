@@ -17,6 +17,10 @@ Seeds (declared on 2026-12-17, before this matrix was first run or anything tune
 - `random`: the untouched randomized set (`--randomize`), intersection and obstacle seeds
   3001-3010, clean seeds 3101-3104; scored once, at the end;
 - `dev`: seeds 1001-1005 / 1101-1102 in every cell, the only logs tuning may look at.
+- `matrix2` and `random2` (declared on 2026-12-17 after `matrix` and `random` had been scored
+  once and one failure class seen on them had been fixed, so those two sets are no longer
+  untouched): seeds 4001-4005 / 4101-4102 in every cell, and randomized seeds 5001-5010 /
+  5101-5104; scored once, after that fix.
 
 Per cell and pack: errors, errors with evidence (simulator truth, never the rules), findings,
 tp, fp, fn, excused, incident precision and recall (evidence), the share of errors with
@@ -72,7 +76,10 @@ SEEDS = {
     "matrix": {"errors": range(2001, 2006), "clean": range(2101, 2103)},
     "dev": {"errors": range(1001, 1006), "clean": range(1101, 1103)},
     "random": {"errors": range(3001, 3011), "clean": range(3101, 3105)},
+    "matrix2": {"errors": range(4001, 4006), "clean": range(4101, 4103)},
+    "random2": {"errors": range(5001, 5011), "clean": range(5101, 5105)},
 }
+RANDOMIZED = ("random", "random2")
 INTERSECTION = ["--scenario", "intersection", "--network", "grid", "--vehicles", "100"]
 OBSTACLE = ["--scenario", "obstacle", "--obstacle", "vehicle", "--vehicles", "100"]
 CLEAN = ["--flip-rate", "0", "--keep-obstacle-label"]
@@ -201,7 +208,7 @@ def main() -> None:
     ap.add_argument("--config", type=Path, help="audit config file")
     args = ap.parse_args()
     seeds = SEEDS[args.set]
-    chosen = cells() if args.set != "random" else {"randomized": []}
+    chosen = cells() if args.set not in RANDOMIZED else {"randomized": []}
     if args.cells:
         wanted = args.cells.split(",")
         chosen = {k: v for k, v in chosen.items() if k in wanted}
@@ -209,7 +216,7 @@ def main() -> None:
     for name, extra in chosen.items():
         folder = args.out / args.set / name.replace("=", "-")
         folder.mkdir(parents=True, exist_ok=True)
-        logs = logs_of(extra, seeds, randomize=args.set == "random")
+        logs = logs_of(extra, seeds, randomize=args.set in RANDOMIZED)
         with ThreadPoolExecutor(args.jobs) as pool:
             runs = [pool.submit(simulate, folder, log, log_args) for log, log_args in logs.items()]
             bags = [b for b in (r.result() for r in runs) if b]
