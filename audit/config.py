@@ -58,6 +58,9 @@ class SignalConfig:
     wait_dist_m: float = 60.0  # ego_waiting: stop line at most this far ahead
     # a light a claim names governs the ego up to this much travel before its junction
     approach_max_m: float = 60.0
+    # road users' speeds are median-filtered over this window before "stands" is decided:
+    # tracker speed noise (a few tenths of m/s) flickers around stop_speed_mps otherwise
+    stand_median_s: float = 0.5
     # the hardest braking a driver is expected to use to stop for a light that turns red;
     # nearer the line than v^2 / 2a it goes on (the dilemma zone), so the red is no evidence
     max_stop_decel_mps2: float = 5.0

@@ -197,6 +197,12 @@ SIGNALS: dict[str, Predicate] = {
             "braked on course to stand before the line), and it speeds up again after crossing",
         ),
         Predicate(
+            "junction_blocked",
+            ("F", "V"),
+            "road user V stands inside the junction ahead of the governed ego, in its corridor "
+            "(its box centre in the junction polygon): the way through is blocked",
+        ),
+        Predicate(
             "claim_red_unstoppable",
             ("F", "S"),
             "source S claims red at F, that red followed its yellow and began where the ego "

@@ -240,3 +240,13 @@ def test_red_that_began_where_the_ego_could_not_stop_is_an_exception(pack: RuleP
         {"claim_red_unstoppable": [(f, LABELS) for f in frames(15, 19)]},
     )
     assert fired(pack, facts) == {RED: set(frames(10, 14))}
+
+
+def test_a_blocked_junction_explains_waiting_first_in_line(pack: RulePack) -> None:
+    facts = merge(first_in_line_scene(), {"junction_blocked": [(f, 42) for f in frames(50, 54)]})
+    assert fired(pack, facts) == {GREEN: set(frames(55, 59))}
+
+
+def test_a_blocked_junction_explains_a_standing_queue(pack: RulePack) -> None:
+    facts = merge(red_queue_scene(), {"junction_blocked": [(f, 17) for f in frames(10, 19)]})
+    assert fired(pack, facts) == {}

@@ -215,3 +215,37 @@ def test_pulling_away_as_the_claim_turns_green_is_held_by_the_red(turn_after_s: 
     else:
         assert found and found <= set(range(50, turn))
         assert held == set()
+
+
+@pytest.mark.parametrize("dropped", [False, True], ids=["seen", "one-frame-dropped"])
+def test_a_road_user_standing_in_the_junction_blocks_the_way(dropped: bool) -> None:
+    # a car stands inside the junction, 6 m past the line in the ego's corridor; the ego stops
+    # first at the line behind it while the (correct) claim says green: nothing infers red
+    stuck = track(5, np.full(N, STOP_LINE_X_M + 8.0), np.zeros(N), heading_rad=0.6)
+    if dropped:  # the tracker loses it for one frame
+        stuck = stuck[stuck["frame"] != 150]
+    scene = Scene(
+        profile_x(N, 20.0, 10.0, stop_at_x_m=STOP_LINE_X_M - 4.0),
+        np.zeros(N),
+        objects=[stuck],
+        light_claims={LABELS: light_claims(N, "green")},
+    )
+    facts = _facts(scene.tables())
+    blocked = {int(r[0]) for r in facts["junction_blocked"]}
+    waiting = {int(r[0]) for r in facts["ego_waiting"]}
+    assert waiting and waiting <= blocked
+    assert reason(facts, [load_pack("traffic_light")]).violations() == []
+
+
+def test_road_user_speeds_are_median_filtered_before_standing() -> None:
+    from audit.signals.tracks import median_speed
+
+    rng = np.random.default_rng(3)
+    noisy = np.abs(rng.normal(0.0, 0.3, 400))  # a standing car under 0.3 m/s speed noise
+    segment = np.zeros(400, dtype=np.int64)
+    assert (noisy >= 0.5).sum() > 10
+    assert (median_speed(noisy, segment, 5) >= 0.5).sum() < (noisy >= 0.5).sum() / 4
+    # the window never reaches into the next segment
+    two = np.r_[np.zeros(10), np.full(10, 9.0)]
+    seg = np.r_[np.zeros(10, dtype=np.int64), np.ones(10, dtype=np.int64)]
+    assert np.array_equal(median_speed(two, seg, 5), two)

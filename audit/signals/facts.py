@@ -38,6 +38,7 @@ Choices the predicate docs leave open, fixed here:
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,13 +141,15 @@ def build_facts(
         tables, ego, sc, cross, period_s, selected
     )
     facts["claim_red_unstoppable"] = _claim_red_unstoppable(tables, ego, sc, selected)
-    facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
     facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
     near, annotated = _objects_near_ego(tables, ego, sc, selected)
     facts["lead_stopped"], facts["lead_proceeds"] = _lead_facts(near, annotated, ego, sc, period_s)
     facts["blocker_ahead"] = _blockers(near, ego, sc)
     facts["cross_moving"] = _cross_moving(near, ego, tables, sc)
+    facts["junction_blocked"] = _junction_blocked(near, ego, tables, sc, selected)
+    held_ahead = _frames_of(tables.n_frames, facts["blocker_ahead"], facts["junction_blocked"])
+    facts["ego_stopping"] = _ego_stopping(ego, sc, period_s, selected, held_ahead)
     facts["cross_flow"] = _cross_flow(clusters, ego, sc, selected)
     hold = frames_for(sc.obstacle_hold_s, period_s)
     facts["cluster_junction_dist"] = [
@@ -372,9 +375,17 @@ def _claim_red_unstoppable(
     return out
 
 
-def _ego_stopping(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.ndarray) -> list[Row]:
+def _ego_stopping(
+    ego: _Ego,
+    sc: SignalConfig,
+    period_s: float,
+    selected: np.ndarray,
+    held_ahead: np.ndarray,
+) -> list[Row]:
     """(F, Gap_cm): the ego brakes, and comes to a lasting stand Gap_cm before the stop line
-    of the same light within stop_horizon_s, without crossing it first.
+    of the same light within stop_horizon_s, without crossing it first, with nothing in its
+    way where it stands (`held_ahead`: a blocker, or a road user standing in the junction;
+    known on the frames facts were built for).
 
     Braking at F is required (speed falls by at least `STOPPING_MIN_DECEL_MPS2` over the next
     second): a car cruising on green towards a light that will turn is not stopping yet.
@@ -397,9 +408,18 @@ def _ego_stopping(ego: _Ego, sc: SignalConfig, period_s: float, selected: np.nda
         # the stop line is not crossed on the way: the stand lies no further than the line
         travelled = ego.s_m[at] - ego.s_m
         ok &= travelled <= dist + STOP_LINE_OVERSHOOT_M
-    ok &= _braking(ego, period_s)
+    ok &= _braking(ego, period_s) & ~held_ahead[at]
     pick = selected & ok
     return _rows(np.flatnonzero(pick), _cm_array(gap[pick]))
+
+
+def _frames_of(n: int, *facts: list[Row]) -> np.ndarray:
+    """Per frame: some row of these frame-level facts holds there."""
+    out = np.zeros(n, dtype=bool)
+    for rows in facts:
+        f = np.asarray([int(r[0]) for r in rows], dtype=np.int64)
+        out[f[(f >= 0) & (f < n)]] = True
+    return out
 
 
 # --- road users around the ego ---------------------------------------------------------------
@@ -525,6 +545,41 @@ def _blockers(near: pd.DataFrame, ego: _Ego, sc: SignalConfig) -> list[Row]:
     return _rows(
         hit["frame"].to_numpy(np.int64), hit["track_id"].to_numpy(np.int64), _cm_array(dist)
     )
+
+
+def _junction_blocked(
+    near: pd.DataFrame, ego: _Ego, tables: LogTables, sc: SignalConfig, selected: np.ndarray
+) -> list[Row]:
+    """(F, V): road user V stands inside the junction the ego waits at, ahead of the ego in its
+    corridor: the way through is blocked, whatever the light shows (a driver does not enter a
+    junction it cannot leave). Inside means its box centre lies in the junction polygon."""
+    f = near["frame"].to_numpy(np.int64)
+    ahead = ego.junction_ahead[f]
+    candidate = (
+        ego.governed[f]
+        & (ahead != NO_JUNCTION)
+        & near["stand"].to_numpy(bool)
+        & (near["along_m"].to_numpy() > 0.0)
+        & (near["lateral_m"].abs().to_numpy() < sc.lane_half_width_m + near["width_m"] / 2.0)
+    )
+    inside = np.zeros(len(near), dtype=bool)
+    x, y = near["x_m"].to_numpy(np.float64), near["y_m"].to_numpy(np.float64)
+    for jid, polygon in zip(tables.junctions["junction_id"], tables.junctions["polygon"]):
+        idx = np.flatnonzero(candidate & (ahead == int(jid)))
+        if len(idx):
+            inside[idx] = distance_to_polygon_m(x[idx], y[idx], polygon) == 0.0
+    hit = near[inside]
+    rows = set(_rows(hit["frame"].to_numpy(np.int64), hit["track_id"].to_numpy(np.int64)))
+    # a detection dropped for a moment (a tracker's gap, up to track_gap_s) has not moved on
+    gap = frames_for(sc.track_gap_s, frame_period_s(tables))
+    by_track: dict[int, list[int]] = {}
+    for f_, v in sorted(rows):
+        by_track.setdefault(int(v), []).append(int(f_))
+    for v, seen in by_track.items():
+        for a, b in itertools.pairwise(seen):
+            if 1 < b - a <= gap + 1:
+                rows.update((f_, v) for f_ in range(a + 1, b) if selected[f_])
+    return sorted(rows)
 
 
 def _cross_moving(near: pd.DataFrame, ego: _Ego, tables: LogTables, sc: SignalConfig) -> list[Row]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+from scipy.ndimage import median_filter
 
 from audit.config import SignalConfig
 from audit.errors import IngestError
@@ -109,7 +110,9 @@ def annotate_tracks(tracks: pd.DataFrame, tables: LogTables, cfg: SignalConfig) 
     y = tracks["y_m"].to_numpy(np.float64)
     step = np.hypot(np.diff(x, prepend=x[:1]), np.diff(y, prepend=y[:1]))
     step[new_segment] = 0.0
-    stand = tracks["speed_mps"].to_numpy(np.float64) < cfg.stop_speed_mps
+    speed = tracks["speed_mps"].to_numpy(np.float64)
+    smoothed = median_speed(speed, segment, frames_for(cfg.stand_median_s, period_s))
+    stand = np.where(tid == EGO_TRACK_ID, speed, smoothed) < cfg.stop_speed_mps
     out = tracks.copy()
     out["segment"] = segment.astype(np.int64)
     out["key"] = key.astype(np.int64)
@@ -117,6 +120,21 @@ def annotate_tracks(tracks: pd.DataFrame, tables: LogTables, cfg: SignalConfig) 
     out["stand"] = stand
     out["stands_ahead"] = stands_over(key, stand, frames_for(cfg.lookahead_s, period_s))
     out["s_m"] = segment_cumsum(step, segment)
+    return out
+
+
+def median_speed(speed_mps: np.ndarray, segment: np.ndarray, window: int) -> np.ndarray:
+    """Centred running median of each row's speed over `window` rows of its own segment
+    (scipy's median_filter); rows whose window would leave the segment keep their speed."""
+    half = window // 2
+    if half < 1 or len(speed_mps) == 0:
+        return speed_mps
+    med = median_filter(speed_mps, size=2 * half + 1, mode="nearest")
+    idx = np.arange(len(speed_mps))
+    lo = segment[np.maximum(idx - half, 0)]
+    hi = segment[np.minimum(idx + half, len(idx) - 1)]
+    inside = (lo == segment) & (hi == segment) & (idx >= half) & (idx + half < len(idx))
+    out: np.ndarray = np.where(inside, med, speed_mps)
     return out
 
 
