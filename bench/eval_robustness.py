@@ -132,62 +132,51 @@ def evaluate(folder: Path, bags: list[Path], config: Path | None) -> pd.DataFram
     return pd.read_csv(out / "eval.csv")
 
 
+def score_row(name: str, pack: str, t: pd.DataFrame, clean_findings: int) -> dict[str, object]:
+    """One row of the matrix from per-log eval rows (or cell rows) of one pack."""
+    tp, fp, fn = (int(t[c].sum()) for c in ("tp", "fp", "fn"))
+    errors, evidence = int(t["errors"].sum()), int(t["errors_evidence"].sum())
+    return {
+        "cell": name,
+        "pack": pack,
+        "logs": int(t["logs"].sum()) if "logs" in t else int(t["bag"].nunique()),
+        "errors": errors,
+        "errors_evidence": evidence,
+        "evidence_share": evidence / errors if errors else float("nan"),
+        "findings": int(t["findings"].sum()),
+        "tp": tp,
+        "fp": fp,
+        "fn": fn,
+        "excused": int(t["excused"].sum()),
+        "precision": tp / (tp + fp) if tp + fp else float("nan"),
+        "recall": tp / (tp + fn) if tp + fn else float("nan"),
+        "clean_findings": clean_findings,
+    }
+
+
 def cell_rows(name: str, table: pd.DataFrame) -> list[dict[str, object]]:
-    rows = []
     per_log = table[(table["bag"] != "(total)") & (table["source"] == "(all)")]
-    clean = per_log[per_log["bag"].astype(str).str.startswith("clean_")]
-    for pack in PACKS:
-        t = per_log[
-            (per_log["pack"] == pack) & ~per_log["bag"].astype(str).str.startswith("clean_")
-        ]
-        tp, fp, fn = (int(t[c].sum()) for c in ("tp", "fp", "fn"))
-        errors, evidence = int(t["errors"].sum()), int(t["errors_evidence"].sum())
-        rows.append(
-            {
-                "cell": name,
-                "pack": pack,
-                "logs": int(t["bag"].nunique()),
-                "errors": errors,
-                "errors_evidence": evidence,
-                "evidence_share": evidence / errors if errors else float("nan"),
-                "findings": int(t["findings"].sum()),
-                "tp": tp,
-                "fp": fp,
-                "fn": fn,
-                "excused": int(t["excused"].sum()),
-                "precision": tp / (tp + fp) if tp + fp else float("nan"),
-                "recall": tp / (tp + fn) if tp + fn else float("nan"),
-                "clean_findings": int(clean[clean["pack"] == pack]["findings"].sum()),
-            }
+    is_clean = per_log["bag"].astype(str).str.startswith("clean_")
+    clean = per_log[is_clean]
+    return [
+        score_row(
+            name,
+            pack,
+            per_log[(per_log["pack"] == pack) & ~is_clean],
+            int(clean[clean["pack"] == pack]["findings"].sum()),
         )
-    return rows
+        for pack in PACKS
+    ]
 
 
 def pooled(rows: pd.DataFrame) -> pd.DataFrame:
-    out = []
-    for pack in PACKS:
-        t = rows[rows["pack"] == pack]
-        tp, fp, fn = (int(t[c].sum()) for c in ("tp", "fp", "fn"))
-        errors, evidence = int(t["errors"].sum()), int(t["errors_evidence"].sum())
-        out.append(
-            {
-                "cell": "(pooled)",
-                "pack": pack,
-                "logs": int(t["logs"].sum()),
-                "errors": errors,
-                "errors_evidence": evidence,
-                "evidence_share": evidence / errors if errors else float("nan"),
-                "findings": int(t["findings"].sum()),
-                "tp": tp,
-                "fp": fp,
-                "fn": fn,
-                "excused": int(t["excused"].sum()),
-                "precision": tp / (tp + fp) if tp + fp else float("nan"),
-                "recall": tp / (tp + fn) if tp + fn else float("nan"),
-                "clean_findings": int(t["clean_findings"].sum()),
-            }
-        )
-    return pd.DataFrame(out)
+    return pd.DataFrame(
+        [
+            score_row("(pooled)", pack, t, int(t["clean_findings"].sum()))
+            for pack in PACKS
+            for t in [rows[rows["pack"] == pack]]
+        ]
+    )
 
 
 def markdown(table: pd.DataFrame) -> str:
