@@ -10,12 +10,15 @@ sees them. The linter imports no pyDatalog.
 from __future__ import annotations
 
 import ast
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from datalog.errors import RuleError
 
 FRAME_ARG = "F"  # argument name of the frame index in datalog.vocab.SIGNALS
+_PREDICATE = re.compile(r"[a-z][a-z0-9_]*")
+_VARIABLE = re.compile(r"[A-Z_][A-Za-z0-9_]*")
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,7 @@ class _Located:
 
 def _term(node: ast.expr, at: _Located) -> Term:
     if isinstance(node, ast.Name):
-        if not (node.id[:1].isupper() or node.id.startswith("_")):
+        if not _VARIABLE.fullmatch(node.id):
             raise at.error(f"{node.id!r} is neither a Variable (capitalised) nor a quoted constant")
         return Var(node.id)
     if isinstance(node, ast.Constant) and isinstance(node.value, int | str):
@@ -116,6 +119,8 @@ def _term(node: ast.expr, at: _Located) -> Term:
 def _atom(node: ast.expr, at: _Located, *, negated: bool = False) -> Atom:
     if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)) or node.keywords:
         raise at.error(f"{ast.unparse(node)!r} is not a literal pred(Arg, ...)")
+    if not _PREDICATE.fullmatch(node.func.id):
+        raise at.error(f"predicate {node.func.id!r} must be lower_case letters, digits and _")
     if not node.args:
         raise at.error(f"{node.func.id}() has no arguments (zero-arity predicates unsupported)")
     return Atom(node.func.id, tuple(_term(a, at) for a in node.args), negated)
@@ -156,6 +161,15 @@ def parse_rule(pack: str, where: str, line: int, text: str) -> ParsedRule:
 
 def parse_program(pack: str, where: str, text: str) -> list[ParsedRule]:
     return [parse_rule(pack, where, line, stmt) for line, stmt in split_statements(text)]
+
+
+def render_program(rules: Sequence[ParsedRule]) -> str:
+    """The rules written back from their parse, one per line: the only text any engine sees.
+
+    A pack's own text never reaches pyDatalog's loader (which compiles it as Python): what
+    the statement splitter hid (a `#` line inside a string that closes on the next line) is
+    gone, every name is a plain identifier and every constant an int or a `repr` string."""
+    return "".join(f"{_show(rule.head)} <= {' & '.join(map(_show, rule.body))}\n" for rule in rules)
 
 
 # --- the checks -------------------------------------------------------------------------

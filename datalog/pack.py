@@ -83,7 +83,7 @@ class RulePack:
     name: str
     description: str
     path: Path  # the .dl file
-    program: str  # rule text with parameters substituted, as handed to the engine
+    program: str  # the parsed rules written back (datalog.lint.render_program): all the engine sees
     rules: tuple[ParsedRule, ...]
     requires: tuple[str, ...]
     params: Mapping[str, int]

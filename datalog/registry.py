@@ -20,7 +20,7 @@ from typing import Any
 
 from datalog.errors import RuleError
 from datalog.evidence import EVIDENCE
-from datalog.lint import lint_program, parse_program
+from datalog.lint import lint_program, parse_program, render_program
 from datalog.pack import (
     GENERIC_FIELDS,
     EvidenceFn,
@@ -293,7 +293,7 @@ def _load(
         name=name,
         description=_str(head, "description", where, ""),
         path=dl_path,
-        program=program,
+        program=render_program(rules),
         rules=tuple(rules),
         requires=requires,
         params=params,
