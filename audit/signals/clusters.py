@@ -14,6 +14,8 @@ few events that have a neighbour, or with the same events as an earlier window, 
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pandas as pd
 from scipy.sparse import block_diag, coo_matrix, csr_matrix
@@ -159,11 +161,23 @@ def _cluster_row(
         picked: np.ndarray = columns[name][members]
         return picked
 
-    start_x, start_y = of("start_x_m"), of("start_y_m")
-    box = (float(start_x.min()), float(start_y.min()), float(start_x.max()), float(start_y.max()))
     yaw = of("start_yaw_rad")
     junction = of("junction_id")
     junction = junction[junction != NO_JUNCTION]
+    return {
+        **member_fields(of, tables),
+        "junction_id": int(np.bincount(junction).argmax()) if len(junction) else NO_JUNCTION,
+        "heading_rad": float(np.arctan2(np.sin(yaw).mean(), np.cos(yaw).mean())),
+    }
+
+
+def member_fields(of: Callable[[str], np.ndarray], tables: LogTables) -> dict[str, object]:
+    """The columns a group of member events shares whatever grouped them (a DBSCAN cluster,
+    a swerve): behaviour, frame and time range, the box of their start locations, members,
+    event ids, the ego's membership and the box's distance to the nearest junction.
+    `of(column)` gives the member events' values of an EVENT_COLUMNS column."""
+    start_x, start_y = of("start_x_m"), of("start_y_m")
+    box = (float(start_x.min()), float(start_y.min()), float(start_x.max()), float(start_y.max()))
     track_ids = tuple(sorted({int(t) for t in of("track_id")}))
     return {
         "behaviour": str(of("behaviour")[0]),
@@ -179,8 +193,6 @@ def _cluster_row(
         "member_ids": track_ids,
         "event_ids": tuple(sorted(int(e) for e in of("event_id"))),
         "ego_member": EGO_TRACK_ID in track_ids,
-        "junction_id": int(np.bincount(junction).argmax()) if len(junction) else NO_JUNCTION,
-        "heading_rad": float(np.arctan2(np.sin(yaw).mean(), np.cos(yaw).mean())),
         "junction_dist_m": min(
             (box_polygon_distance_m(box, poly) for poly in tables.junctions["polygon"]),
             default=float("inf"),

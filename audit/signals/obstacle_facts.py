@@ -51,11 +51,11 @@ from scipy.sparse.csgraph import connected_components
 
 from audit.config import SignalConfig
 from audit.ingest.tables import LogTables
+from audit.signals.clusters import member_fields
 from audit.signals.events import smoothed_poses
-from audit.signals.geometry import NO_JUNCTION, box_polygon_distance_m, to_local, wrap_rad
+from audit.signals.geometry import NO_JUNCTION, to_local, wrap_rad
 from audit.signals.tracks import (
     BLOCKER_CLASSES,
-    EGO_TRACK_ID,
     build_tracks,
     frame_period_s,
     frames_for,
@@ -280,13 +280,11 @@ def _swerve_row(
     first, last = int(members["first_frame"].min()), int(members["last_frame"].max())
     active = tracks[(tracks["frame"] >= first - persist) & (tracks["frame"] <= last + persist)]
     sx, sy = members["start_x_m"], members["start_y_m"]
-    box = (float(sx.min()), float(sy.min()), float(sx.max()), float(sy.max()))
     heading = _road_heading(members, active, sc)
     start_along, pre_lat = _local(sx, sy, heading)
     end_along, _ = _local(members["end_x_m"], members["end_y_m"], heading)
     band = float(np.median(pre_lat))
     in_band = np.abs(pre_lat - band) <= sc.lane_half_width_m
-    track_ids = tuple(sorted({int(t) for t in members["track_id"]}))
     same_lane = len(np.unique(members["track_id"].to_numpy(np.int64)[in_band]))
     box_lo, box_hi = float(start_along.min()), float(start_along.max())
     reach = box_hi + sc.region_max_m
@@ -309,24 +307,8 @@ def _swerve_row(
     used_by = tuple(sorted({int(v) for v in ids[driving & (along > swerved_by)]})) if used else ()
     ox, oy = _to_map((left_at + far) / 2.0, band, heading)
     return {
-        "behaviour": str(members["behaviour"].iloc[0]),
-        "first_frame": first,
-        "last_frame": last,
-        "start_ns": int(members["start_ns"].min()),
-        "end_ns": int(members["end_ns"].max()),
-        "min_x_m": box[0],
-        "min_y_m": box[1],
-        "max_x_m": box[2],
-        "max_y_m": box[3],
-        "members": len(track_ids),
-        "member_ids": track_ids,
-        "event_ids": tuple(sorted(int(e) for e in members["event_id"])),
-        "ego_member": EGO_TRACK_ID in track_ids,
+        **member_fields(lambda column: members[column].to_numpy(), tables),
         "heading_rad": heading,
-        "junction_dist_m": min(
-            (box_polygon_distance_m(box, poly) for poly in tables.junctions["polygon"]),
-            default=float("inf"),
-        ),
         "band_lat_m": band,
         "same_lane": same_lane,
         "left_at_m": min(left_at, reach),
