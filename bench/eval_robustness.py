@@ -21,6 +21,10 @@ Seeds (declared on 2026-12-17, before this matrix was first run or anything tune
   once and one failure class seen on them had been fixed, so those two sets are no longer
   untouched): seeds 4001-4005 / 4101-4102 in every cell, and randomized seeds 5001-5010 /
   5101-5104; scored once, after that fix.
+- `matrix3` and `random3` (declared on 2026-12-20, before any log of them was simulated, when
+  `matrix2` and `random2` had been scored once and were about to be diagnosed, so those two
+  are no longer untouched either): seeds 6001-6005 / 6101-6102 in every cell, and randomized
+  seeds 7001-7010 / 7101-7104; scored once, at the end of that work.
 
 Per cell and pack: errors, errors with evidence (simulator truth, never the rules), findings,
 tp, fp, fn, excused, incident precision and recall (evidence), the share of errors with
@@ -78,8 +82,10 @@ SEEDS = {
     "random": {"errors": range(3001, 3011), "clean": range(3101, 3105)},
     "matrix2": {"errors": range(4001, 4006), "clean": range(4101, 4103)},
     "random2": {"errors": range(5001, 5011), "clean": range(5101, 5105)},
+    "matrix3": {"errors": range(6001, 6006), "clean": range(6101, 6103)},
+    "random3": {"errors": range(7001, 7011), "clean": range(7101, 7105)},
 }
-RANDOMIZED = ("random", "random2")
+RANDOMIZED = ("random", "random2", "random3")
 INTERSECTION = ["--scenario", "intersection", "--network", "grid", "--vehicles", "100"]
 OBSTACLE = ["--scenario", "obstacle", "--obstacle", "vehicle", "--vehicles", "100"]
 CLEAN = ["--flip-rate", "0", "--keep-obstacle-label"]
