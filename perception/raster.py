@@ -66,7 +66,8 @@ def box_corners(
 
 
 def _fixed(pixels: np.ndarray) -> np.ndarray:
-    return np.round(pixels * _SCALE).astype(np.int32).reshape(-1, 1, 2)
+    out: np.ndarray = np.round(pixels * _SCALE).astype(np.int32).reshape(-1, 1, 2)
+    return out
 
 
 def _fill(canvas: np.ndarray, polygons_px: Sequence[np.ndarray]) -> None:

@@ -123,13 +123,15 @@ def _darken_noisy(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     gain = rng.uniform(0.06, 0.35)
     gamma = rng.uniform(1.0, 1.8)  # crushes the shadows further, as a cheap sensor would
     dark = 255.0 * (img / 255.0) ** gamma * gain
-    return dark + rng.normal(0.0, rng.uniform(3.0, 14.0), img.shape)
+    out: np.ndarray = dark + rng.normal(0.0, rng.uniform(3.0, 14.0), img.shape)
+    return out
 
 
 def _haze(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     veil = rng.uniform(0.5, 0.9)
     colour = rng.uniform(140.0, 235.0) + rng.uniform(-12.0, 12.0, 3)
-    return img * (1.0 - veil) + colour * veil
+    out: np.ndarray = img * (1.0 - veil) + colour * veil
+    return out
 
 
 def _blur(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -139,7 +141,8 @@ def _blur(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 def _colour_cast(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     gains = rng.uniform(0.3, 1.7, 3) * rng.uniform(0.4, 1.0)
-    return img * gains
+    out: np.ndarray = img * gains
+    return out
 
 
 CORRUPTIONS: tuple[Corruption, ...] = (_darken_noisy, _haze, _blur, _colour_cast)

@@ -53,7 +53,8 @@ class _ReaderContainer(Container):
     def raw(self, conns: list[Connection]) -> Iterator[tuple[Connection, int, bytes]]:
         if not conns:
             return iter(())
-        return iter(self._reader.messages(connections=conns))
+        messages: Iterator[tuple[Connection, int, bytes]] = self._reader.messages(connections=conns)
+        return iter(messages)
 
     def close(self) -> None:
         # closing a half-broken file must not hide the real error

@@ -336,7 +336,8 @@ def _run_ids(values: np.ndarray, segment: np.ndarray) -> np.ndarray:
         return np.zeros(0, dtype=np.int64)
     new = np.ones(len(values), dtype=bool)
     new[1:] = (values[1:] != values[:-1]) | (segment[1:] != segment[:-1])
-    return np.cumsum(new) - 1
+    out: np.ndarray = np.cumsum(new) - 1
+    return out
 
 
 def _outer_rows(
