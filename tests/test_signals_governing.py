@@ -249,3 +249,42 @@ def test_road_user_speeds_are_median_filtered_before_standing() -> None:
     two = np.r_[np.zeros(10), np.full(10, 9.0)]
     seg = np.r_[np.zeros(10, dtype=np.int64), np.ones(10, dtype=np.int64)]
     assert np.array_equal(median_speed(two, seg, 5), two)
+
+
+def _brake_then_speed_up() -> np.ndarray:
+    """x of an ego at 11 m/s that brakes at 4 m/s^2 for 0.5 s from 17 m before the line, then
+    speeds up at 1.5 m/s^2 and drives through (tl_4001 of the robustness matrix, seed 4001)."""
+    x, v, braked, out = 20.0, 11.0, 0, []
+    for _ in range(N):
+        out.append(x)
+        if x >= STOP_LINE_X_M - 17.0 and braked < 5:
+            v, braked = v - 0.4, braked + 1
+        elif braked >= 5:
+            v = min(v + 0.15, 14.0)
+        x += v * 0.1
+    return np.array(out)
+
+
+@pytest.mark.parametrize("turn", ["while_it_could_stop", "after_it_could_not"])
+def test_speeding_up_under_the_red_until_it_cannot_stop_is_not_held(turn: str) -> None:
+    # the claim says red while the ego brakes briefly and speeds up again; it turns green
+    # either 1 frame after the ego starts speeding up (v^2 / 2d still under 5 m/s^2: the driver
+    # may have seen the change coming) or 3 m before the line, after the frame from which the
+    # ego could no longer stop: it went on under the red it was shown
+    x = _brake_then_speed_up()
+    v = np.gradient(x) / 0.1
+    d = STOP_LINE_X_M - x
+    speeding = int(np.argmax((x >= STOP_LINE_X_M - 17.0) & (np.diff(v, prepend=v[0]) > 0.05)))
+    at = speeding + 1 if turn == "while_it_could_stop" else int(np.argmax(d <= 3.0))
+    committed = v**2 / (2.0 * (d + 2.0)) > 5.0  # 2 m: STOP_LINE_OVERSHOOT_M
+    assert committed[at] == (turn == "after_it_could_not")
+    claims = light_claims(N, "red")
+    claims.loc[claims["frame"] >= at, "state"] = "green"
+    facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
+    held = {int(r[0]) for r in facts["claim_turns_while_held"]}
+    found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
+    if turn == "while_it_could_stop":
+        assert held and found == set()
+    else:
+        assert held == set()
+        assert found and found <= set(range(at))

@@ -312,7 +312,8 @@ def _claim_turns_while_held(
 ) -> list[Row]:
     """(F, S, State): the ego proceeds at F; before its crossing the claim of S last turns to
     State; within lookahead_s before that turn the ego was held by the claim (it stood, or
-    braked for the line: on course to stand before it); and after
+    braked for the line: on course to stand before it), and from then to the turn it could
+    still stop before the line at max_stop_decel_mps2; and after
     the crossing it speeds up again by at least go_speed_mps over its slowest speed since.
     The driver obeyed what it was shown and went on the change, or pulled away as it came
     (drivers anticipate a change by up to the look-ahead). One that slows only to the speed it
@@ -322,7 +323,10 @@ def _claim_turns_while_held(
     frames = np.arange(n)
     after = frames_for(REACCEL_S, period_s)
     anticipate = frames_for(sc.lookahead_s, period_s)
-    held = np.r_[0, np.cumsum(_braking_for_line(ego, period_s) | ego.stand)]
+    held_now = _braking_for_line(ego, period_s) | ego.stand
+    held = np.r_[0, np.cumsum(held_now)]
+    last_held = np.maximum.accumulate(np.where(held_now, frames, -1))
+    committed = np.r_[0, np.cumsum(_cannot_stop(ego, sc) & ego.governed)]
     out: list[Row] = []
     for source in sorted(tables.light_claims):
         state = _claim_states(tables.light_claims[source], n)
@@ -334,6 +338,11 @@ def _claim_turns_while_held(
         # held within the look-ahead before the turn (how far a driver anticipates a change)
         lo = np.maximum(at - anticipate, 0)
         pick &= held[np.maximum(at, 0)] - held[lo] > 0
+        # ... and held until the turn: from its last stand or braking before the turn it could
+        # still stop before the line on every frame (one that sped up under the red until it
+        # no longer could went on under it, whatever the claim said next)
+        since = np.maximum(last_held[np.maximum(at - 1, 0)], 0)
+        pick &= committed[np.maximum(at, 0) + 1] - committed[since] == 0
         out += [
             (int(f), source, str(state[at[f]]))
             for f in np.flatnonzero(pick)
