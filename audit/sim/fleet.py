@@ -74,6 +74,13 @@ EGO_STYLES: dict[str, dict[str, float]] = {
     },
 }
 EGO_DIMS_M = (4.6, 1.9, 1.5)
+SUMO_PASSENGER_DECEL_MPS2 = 4.5  # SUMO's default vType braking (the default ego's)
+
+
+def ego_decel_mps2(cfg: SimConfig) -> float:
+    """The ego's comfortable braking: its style's vType `decel`, else SUMO's default."""
+    style = EGO_STYLES.get(EgoStyle(cfg.ego_style), {})
+    return float(style.get("decel", SUMO_PASSENGER_DECEL_MPS2))
 
 
 @dataclass(frozen=True)

@@ -6,12 +6,22 @@ wrong label. Obstacle misses: the scenario's obstacle is left out of `/labels/ob
 it is within range of the ego. `evidence` in the manifest is defined from simulator truth
 (docs/simulate.md):
 
-- flip of a true red: the ego stands (< 0.5 m/s) within 30 m of the stop line on every frame
-  of the flip;
-- flip of a true green: the ego crosses that light's stop line at >= 2 m/s during the flip or
-  within 3 s after it;
-- obstacle miss: at least two road users (the ego included) changed lanes on the obstacle's
-  road within 200 m upstream of it during the miss, while within the ego's object range.
+- flip of a true red (claimed green): the flip lasts longer than a driver's reaction time
+  (`REACTION_S`) and the ego stands (< 0.5 m/s) within 30 m of the stop line on every frame of
+  it: a driver shown green for longer than it takes to react would have moved;
+- flip of a true green (claimed red): when the flip begins the ego could still stop before
+  that light's line at its own vType's braking `a` (`v^2 / 2d <= a`), and during the flip it
+  crosses the line at >= 2 m/s, or comes so near it that fast (>= 2 m/s) that it no longer
+  could (`v^2 / 2d > a`): it went on under a red it had room to stop for. A crossing after
+  the claim has turned back to green, by an ego that could still stop when it turned, is what
+  a driver shown that claim does;
+- obstacle miss: at least two road users (the ego included) left the obstacle's lane within
+  200 m upstream of it during the miss, while within the ego's object range (a change into
+  its lane, or between two other lanes, avoids nothing).
+
+These rest on simulator truth and the physics of the ego's own driving, never on the auditor's
+rules or their thresholds. Flips are placed with the looser test used before 2026-12-20
+(`_placement_evidence`), so the same seed still writes the same bag.
 """
 
 from __future__ import annotations
@@ -24,8 +34,9 @@ import numpy as np
 
 from audit.scoring.manifest import MANIFEST_COLUMNS as REQUIRED_MANIFEST_COLUMNS
 from audit.sim.config import SimConfig
+from audit.sim.fleet import ego_decel_mps2
 from audit.sim.truth import write_csv
-from audit.sim.world import GREEN, RED, Trace
+from audit.sim.world import GREEN, RED, Frame, Trace
 from datalog.vocab import LightState
 
 LIGHT_SOURCE = "/labels/traffic_light"
@@ -45,7 +56,10 @@ STAND_SPEED_MPS = 0.5
 STAND_DIST_M = 30.0
 CROSS_SPEED_MPS = 2.0
 # frame counts at 10 Hz; multiplied by `SimConfig.frame_scale` at other rates
-CROSS_AFTER_FRAMES = 30  # 3 s
+CROSS_AFTER_FRAMES = 30  # 3 s: where flips that behaviour may contradict are placed
+# a driver's perception-reaction time to a light's change: the 1.0 s of the ITE formula for
+# yellow intervals (y = t + v / 2a); a stand shorter than this under a green contradicts nothing
+REACTION_S = 1.0
 MIN_FLIP_FRAMES, MAX_FLIP_FRAMES = 10, 30
 FLIP_GAP_FRAMES = 10  # 1 s clear between flips
 WINDOW_STRIDE_FRAMES = 5
@@ -88,9 +102,47 @@ def crossing_frames(trace: Trace) -> dict[int, int]:
     return out
 
 
-def _flip_evidence(
+def flip_evidence(
+    trace: Trace,
+    crossings: dict[int, int],
+    start: int,
+    stop: int,
+    decel_mps2: float,
+    step_s: float = 0.1,
+) -> bool:
+    """The manifest's `evidence` of a flip [start, stop): behaviour under it contradicts the
+    claim (the module doc). `decel_mps2` is the ego's own comfortable braking."""
+    frames = trace.frames[start:stop]
+    f0 = trace.frames[start]
+    if f0.light_state == RED:
+        return (stop - start) * step_s > REACTION_S + 1e-9 and all(
+            f.ego_speed_mps < STAND_SPEED_MPS and f.stop_dist_m <= STAND_DIST_M for f in frames
+        )
+    if not (f0.has_light and math.isfinite(f0.stop_dist_m)):
+        return False
+    if _cannot_stop(f0, decel_mps2):
+        return False  # a red that begins here cannot be obeyed: going on contradicts nothing
+    for k, f in enumerate(frames, start):
+        if crossings.get(k) == f0.light_id:
+            return True
+        same_light = f.has_light and f.light_id == f0.light_id
+        if same_light and f.ego_speed_mps >= CROSS_SPEED_MPS and _cannot_stop(f, decel_mps2):
+            return True
+    return False
+
+
+def _cannot_stop(f: Frame, decel_mps2: float) -> bool:
+    """The ego can no longer stop before the line at decel_mps2 (or is past it)."""
+    d = f.stop_dist_m
+    return d <= 0.0 or f.ego_speed_mps**2 / (2.0 * d) > decel_mps2
+
+
+def _placement_evidence(
     trace: Trace, crossings: dict[int, int], start: int, stop: int, scale: int = 1
 ) -> bool:
+    """Where flips that behaviour may contradict are placed: the test that defined the
+    evidence until 2026-12-20 (a true green's crossing up to 3 s after the flip counted, a true
+    red's stand whatever the flip's length), kept so that a seed places the same flips."""
     f0 = trace.frames[start]
     if f0.light_state == RED:
         return all(
@@ -133,7 +185,7 @@ def choose_flips(
     for a, b in runs:
         for length in (MAX_FLIP_FRAMES * scale, 20 * scale, MIN_FLIP_FRAMES * scale):
             for s in range(a, b - length + 1, WINDOW_STRIDE_FRAMES * scale):
-                found = _flip_evidence(trace, crossings, s, s + length, scale)
+                found = _placement_evidence(trace, crossings, s, s + length, scale)
                 windows.append((s, s + length, found))
     n_ev = round(n_target * cfg.evidence_fraction)
     ev = [w for w in windows if w[2]]
@@ -176,9 +228,9 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
         true = int(state[s])
         claimed = GREEN if true == RED else RED
         state[s:e] = claimed
-        evidence = _flip_evidence(trace, crossings, s, e, cfg.frame_scale)
+        evidence = flip_evidence(trace, crossings, s, e, ego_decel_mps2(cfg), cfg.step_s)
         f = trace.frames[s]
-        reason = "ego stands near the line" if true == RED else "ego crosses on green"
+        reason = "ego stands near the line" if true == RED else "ego goes on under the red"
         injections.append(
             Injection(
                 "traffic_light_flip",
@@ -211,7 +263,7 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
                     track_id=ob.id,
                     x_m=ob.x_m,
                     y_m=ob.y_m,
-                    detail=f"{len(changers)} road users changed lanes around it",
+                    detail=f"{len(changers)} road users left its lane before it",
                 )
             )
     injections.sort(key=lambda i: (i.first_frame, i.kind))
@@ -229,9 +281,12 @@ def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def _visible_lane_changers(trace: Trace, a: int, b: int) -> set[str]:
+    """Road users that left the obstacle's lane upstream of it (within 200 m: the trace's
+    lane_changes) during frames [a, b), each the ego or within its object range then."""
     out: set[str] = set()
-    for frame, vid, _from, _to in trace.lane_changes:
-        if not a <= frame < b:
+    lane = trace.obstacle.lane if trace.obstacle is not None else -1
+    for frame, vid, from_lane, _to in trace.lane_changes:
+        if not a <= frame < b or from_lane != lane:
             continue
         visible = vid == "ego" or any(o.sumo_id == vid for o in trace.frames[frame].objects)
         if visible:

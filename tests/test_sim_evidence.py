@@ -1,0 +1,98 @@
+"""The manifest's evidence is the physics of the ego's own driving (audit/sim/inject.py):
+its reaction time and its braking, never the auditor's rules."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from audit.sim.config import ObstacleKind
+from audit.sim.inject import REACTION_S, _visible_lane_changers, crossing_frames, flip_evidence
+from audit.sim.world import GREEN, RED, Frame, Obstacle, SimObject, Trace
+
+LIGHT = 7
+DECEL = 4.5
+
+
+def _trace(dist_m: np.ndarray, speed_mps: np.ndarray, state: int) -> Trace:
+    frames = []
+    for k, (d, v) in enumerate(zip(dist_m.tolist(), speed_mps.tolist())):
+        on = d > -1.0  # past the line the light no longer governs
+        frames.append(
+            Frame(
+                stamp_ns=k * 100_000_000,
+                ego_x_m=0.0,
+                ego_y_m=0.0,
+                ego_yaw_rad=0.0,
+                ego_speed_mps=v,
+                ego_road="e",
+                objects=(),
+                has_light=on,
+                light_id=LIGHT if on else 0,
+                light_state=state if on else -1,
+                stop_dist_m=d if on else float("nan"),
+                view_light=None,
+                light_states=(),
+            )
+        )
+    return Trace(frames=frames, lights=[], obstacle=None)
+
+
+def _drive(d0_m: float, v_mps: float, n: int = 80) -> tuple[np.ndarray, np.ndarray]:
+    """A constant-speed approach from d0_m before the line (the ego sees a true green)."""
+    d = d0_m - v_mps * 0.1 * np.arange(n)
+    return d, np.full(n, v_mps)
+
+
+def test_a_red_flip_needs_a_stand_longer_than_a_reaction_time() -> None:
+    n = 60
+    trace = _trace(np.full(n, 5.0), np.zeros(n), RED)
+    frames = round(REACTION_S / 0.1)
+    assert not flip_evidence(trace, {}, 10, 10 + frames, DECEL)  # exactly the reaction time
+    assert flip_evidence(trace, {}, 10, 10 + frames + 5, DECEL)
+    moving = _trace(np.full(n, 5.0), np.r_[np.zeros(20), np.full(n - 20, 1.0)], RED)
+    assert not flip_evidence(moving, {}, 10, 40, DECEL)
+
+
+def test_a_green_flip_is_evidence_when_the_ego_had_room_to_stop_and_went_on() -> None:
+    # 10 m/s from 40 m: 10^2 / 80 = 1.25 m/s^2 would stop it when the red begins
+    d, v = _drive(40.0, 10.0)
+    trace = _trace(d, v, GREEN)
+    crossings = crossing_frames(trace)
+    assert flip_evidence(trace, crossings, 0, 30, DECEL)  # 3 s: 11 m out, 4.55 m/s^2 to stop
+    # 1 s: it is still 31 m out, 1.6 m/s^2 would stop it; nothing is contradicted yet
+    assert not flip_evidence(trace, crossings, 0, 10, DECEL)
+
+
+def test_a_green_flip_that_begins_in_the_dilemma_zone_is_no_evidence() -> None:
+    # 14 m/s from 20 m: 14^2 / 40 = 4.9 m/s^2 to stop, more than the ego's 4.5
+    d, v = _drive(20.0, 14.0)
+    trace = _trace(d, v, GREEN)
+    assert not flip_evidence(trace, crossing_frames(trace), 0, 30, DECEL)
+
+
+def test_a_crossing_after_the_flip_ended_is_no_evidence() -> None:
+    # 10 m/s from 60 m: the flip ends 3.5 s in (25 m out, 2 m/s^2 to stop); it crosses at 6 s,
+    # within 3 s of the flip's end (which the evidence counted until 2026-12-20)
+    d, v = _drive(60.0, 10.0)
+    trace = _trace(d, v, GREEN)
+    crossings = crossing_frames(trace)
+    assert crossings and 35 <= min(crossings) < 65
+    assert not flip_evidence(trace, crossings, 0, 35, DECEL)
+
+
+def test_obstacle_evidence_counts_only_road_users_leaving_its_lane() -> None:
+    ob = Obstacle(1, ObstacleKind.VEHICLE, "e", 0, 100.0, 0.0, 100.0)
+    seen = tuple(
+        SimObject(i + 10, sid, 1, 0.0, 0.0, 0.0, 10.0, 4.5, 1.8, 1.5, "e", 1)
+        for i, sid in enumerate(("a", "b", "c"))
+    )
+    trace = _trace(np.full(50, 100.0), np.full(50, 10.0), GREEN)
+    trace.frames[:] = [dataclasses.replace(f, objects=seen) for f in trace.frames]
+    trace.obstacle = ob
+    # a and b move from lane 1 into the obstacle's lane 0 (keep right), c leaves lane 0
+    trace.lane_changes = [(5, "a", 1, 0), (8, "b", 1, 0), (12, "c", 0, 1)]
+    assert _visible_lane_changers(trace, 0, 50) == {"c"}
+    trace.lane_changes.append((20, "ego", 0, 1))
+    assert _visible_lane_changers(trace, 0, 50) == {"c", "ego"}
