@@ -8,12 +8,12 @@ import shutil
 from pathlib import Path
 
 import pytest
+from testdata import REALBAGS
 
 from audit.cli import COMMANDS, build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_bags"
-REALBAGS = ROOT.parent / "shared" / "realbags"
 
 # realbag -> the Odometry topic that a user would remap as the ego (the rest have none)
 ODOMETRY = {
@@ -24,8 +24,6 @@ ODOMETRY = {
 
 
 def _realbags() -> list[Path]:
-    if not REALBAGS.is_dir():
-        return []
     return sorted(
         p for p in REALBAGS.rglob("*") if p.suffix in (".bag", ".mcap", ".db3") and p.is_file()
     ) + sorted(p.parent for p in REALBAGS.rglob("metadata.yaml"))

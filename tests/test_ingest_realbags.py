@@ -1,17 +1,17 @@
-"""Every file in /work/shared/realbags/: tables with honest coverage, or one IngestError line."""
+"""Every vendored real bag (tests/data/realbags/): honest coverage, or one IngestError line."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
+from testdata import REALBAGS
 
 from audit.errors import IngestError
 from audit.ingest import read_log
 from audit.ingest.formats import open_container
 from audit.ingest.tables import DEFAULT_TOPICS, Role
 
-ROOT = Path("/work/shared/realbags")
 RB2 = "ros2+rosbag2/"
 # (path, ego topic to remap or None, frames expected; None: IngestError expected)
 CASES: list[tuple[str, str | None, int | None]] = [
@@ -46,7 +46,7 @@ CASES: list[tuple[str, str | None, int | None]] = [
 
 @pytest.mark.parametrize(("rel", "ego", "frames"), CASES, ids=[c[0] for c in CASES])
 def test_realbag(rel: str, ego: str | None, frames: int | None) -> None:
-    path = ROOT / rel
+    path = REALBAGS / rel
     topics = dict(DEFAULT_TOPICS)
     if ego is not None:
         topics[Role.EGO_ODOMETRY] = ego
@@ -66,7 +66,7 @@ def test_realbag(rel: str, ego: str | None, frames: int | None) -> None:
 
 
 def test_folder_with_qos_mismatch_reads_the_bare_file() -> None:
-    path = ROOT / RB2 / "rosbag2_py/test/resources/mcap/talker"
+    path = REALBAGS / RB2 / "rosbag2_py/test/resources/mcap/talker"
     c = open_container(path)
     try:
         got = [decode(raw).data for _, _, decode, raw in c.messages("/topic")]
@@ -77,7 +77,7 @@ def test_folder_with_qos_mismatch_reads_the_bare_file() -> None:
 
 
 def test_service_event_schemas_cost_only_their_topics() -> None:
-    path = ROOT / RB2 / "rosbag2_tests/resources/mcap/bag_with_topics_and_service_events"
+    path = REALBAGS / RB2 / "rosbag2_tests/resources/mcap/bag_with_topics_and_service_events"
     c = open_container(path)
     try:
         plain = [decode(raw) for _, _, decode, raw in c.messages("/test_topic1")]
@@ -87,9 +87,25 @@ def test_service_event_schemas_cost_only_their_topics() -> None:
 
 
 def test_ros1_topic_on_several_connections_is_one_topic() -> None:
-    c = open_container(ROOT / "embarktrucks+embag/test/test_2.bag")
+    c = open_container(REALBAGS / "embarktrucks+embag/test/test_2.bag")
     try:
         assert c.channels()["chatter"].msgcount == 2
         assert len(list(c.messages("chatter"))) == 2
     finally:
         c.close()
+
+
+def test_every_case_is_vendored_and_every_vendored_log_is_a_case() -> None:
+    # a missing file would also raise IngestError naming its path: the cases above would pass
+    missing = [rel for rel, _, _ in CASES if not (REALBAGS / rel).exists()]
+    assert not missing, f"not vendored under {REALBAGS}: {missing}"
+    logs = {
+        p.relative_to(REALBAGS).as_posix()
+        for p in REALBAGS.rglob("*")
+        if p.is_file() and p.suffix in (".bag", ".mcap", ".db3")
+    }
+    folders = {p.parent.relative_to(REALBAGS).as_posix() for p in REALBAGS.rglob("metadata.yaml")}
+    cased = {rel for rel, _, _ in CASES}
+    # each rosbag2 folder is a case; its storage file is one too where it is read bare
+    assert folders <= cased
+    assert {rel for rel in logs if Path(rel).parent.as_posix() not in folders} <= cased

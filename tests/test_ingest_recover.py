@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from testdata import REALBAGS
 
 from audit.cli import main
 from audit.errors import IngestError
@@ -16,7 +17,6 @@ from audit.ingest import read_log
 from audit.ingest.tables import DEFAULT_TOPICS
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_bags"
-REALBAGS = Path(__file__).resolve().parents[2] / "shared" / "realbags"
 
 
 def _cut(src: Path, dest: Path, share: float) -> Path:
@@ -196,8 +196,6 @@ def test_a_cut_sqlite_file_that_is_no_rosbag_keeps_the_readers_error(tmp_path: P
 
 def test_a_cut_real_rosbag2_db3_is_recovered_or_refused_in_one_line(tmp_path: Path) -> None:
     src = REALBAGS / "ros2+rosbag2/rosbag2_tests/resources/sqlite3/cdr_test/cdr_test_0.db3"
-    if not src.exists():
-        pytest.skip("../shared/realbags is not here")
     data = src.read_bytes()
     for share in (0.5, 0.8):
         path = tmp_path / f"cut{share}.db3"
