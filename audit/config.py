@@ -166,6 +166,10 @@ class ReportConfig:
     # gap splits. Flickering claims (an offline model's) otherwise give one finding per blip.
     # 1 s changes no finding on the sample and held-out label logs (docs/findings.md).
     merge_gap_s: float = 1.0
+    # A log whose claimed frames were reasoned on less than this share (an uncertainty gate
+    # or threshold that lets few frames through) is warned about in its report.md,
+    # summary.json, run-summary.json and index.md: its few findings must not read as clean.
+    min_reasoned_share: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -210,6 +214,7 @@ _CHOICES = {
 _RANGES = {
     ("invoke", "calibrated_quantile"): (0.0, 1.0),
     ("report", "merge_gap_s"): (0.0, 3600.0),
+    ("report", "min_reasoned_share"): (0.0, 1.0),
 }
 # Lower bounds of numeric keys; every key of [signals] (distances, speeds, angles, times) is
 # at least 0. A negative tolerance or picture count would silently match or show nothing.

@@ -38,6 +38,9 @@ def _summary_section(report: BagReport) -> list[str]:
     counts = summary_counts(report.findings)
     lines = ["## Summary", ""]
     s = report.summary
+    too_few = s.get("too_few_reasoned")
+    if isinstance(too_few, str) and too_few:
+        lines += [f"**Warning:** {too_few}.", ""]
     lines.append(f"- input: {_code(report.path)}")
     lines.append(f"- findings: {counts['findings']}")
     if "frames_reasoned" in s or "frames_total" in s:
@@ -50,6 +53,9 @@ def _summary_section(report: BagReport) -> list[str]:
                 f" (where {gate.get('uncertainty', 'model')} uncertainty > "
                 f"{gate['threshold_value']:.3f}, {gate.get('threshold', '')} threshold{claims})"
             )
+        claimed, reasoned = s.get("frames_claimed"), s.get("frames_claimed_reasoned")
+        if isinstance(too_few, str) and too_few and isinstance(claimed, int):
+            line += f"; of the {claimed} claimed frames: {reasoned}"
         lines.append(line)
     if "run_time_s" in s:
         lines.append(f"- run time: {s['run_time_s']} s")
@@ -64,6 +70,8 @@ def _summary_section(report: BagReport) -> list[str]:
         sources = inputs.get("claim_sources") if isinstance(inputs, Mapping) else None
         if isinstance(sources, Sequence) and not isinstance(sources, str) and not sources:
             lines += ["This log has no claim stream, so there was nothing to audit.", ""]
+        elif isinstance(too_few, str) and too_few:
+            lines += ["No rule fired on the frames reasoned on; the rest were not audited.", ""]
         else:
             lines += ["No rule fired on any claim stream.", ""]
         return lines

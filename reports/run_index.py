@@ -27,8 +27,9 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
         lines += ["", f"The run stopped: {_cell(summary['error'])}."]
     lines += [
         "",
-        "| log | status | findings | at or above threshold | frames | warnings | report |",
-        "|---|---|---:|---:|---:|---:|---|",
+        "| log | status | findings | at or above threshold | frames | frames reasoned "
+        "| warnings | report |",
+        "|---|---|---:|---:|---:|---:|---:|---|",
     ]
     for b in bags:
         report = ""
@@ -42,7 +43,8 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
         lines.append(
             f"| {_cell(b.get('input', ''))} | {_cell(status)} | {b.get('findings', '')} "
             f"| {b.get('findings_at_or_above_threshold', '')} | {b.get('frames', '')} "
-            f"| {len(warnings) if isinstance(warnings, list) else ''} | {report} |"
+            f"| {_reasoned(b)} | {len(warnings) if isinstance(warnings, list) else ''} "
+            f"| {report} |"
         )
     nothing = [b for b in bags if b.get("status") == "ok" and b.get("claim_sources") == []]
     if nothing:
@@ -51,7 +53,32 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
             f"{len(nothing)} of the audited logs had no claim stream, so their zero findings "
             "mean nothing was audited: " + ", ".join(_cell(b["input"]) for b in nothing) + ".",
         ]
+    few = [b for b in bags if b.get("status") == "ok" and b.get("too_few_reasoned")]
+    if few:
+        lines += [
+            "",
+            f"**Warning:** {len(few)} of the audited logs had too few of their claimed frames "
+            "reasoned on (below [report] min_reasoned_share), so few or no findings there do "
+            "not mean their claims are right: "
+            + ", ".join(
+                f"{_cell(b['input'])} ({b.get('frames_claimed_reasoned')} of "
+                f"{b.get('frames_claimed')} claimed frames)"
+                for b in few
+            )
+            + ".",
+        ]
     return "\n".join(lines) + "\n"
+
+
+def _reasoned(b: Mapping[str, Any]) -> str:
+    """Frames reasoned on, of all frames; and of the claimed frames where that is known."""
+    if b.get("status") != "ok" or b.get("frames_reasoned") is None:
+        return ""
+    text = f"{b['frames_reasoned']} of {b.get('frames', '?')}"
+    claimed, reasoned = b.get("frames_claimed"), b.get("frames_claimed_reasoned")
+    if isinstance(claimed, int) and isinstance(reasoned, int):
+        text += f" ({reasoned} of {claimed} claimed)"
+    return text
 
 
 def _link(target: Path, out: Path) -> str:

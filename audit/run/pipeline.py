@@ -166,7 +166,9 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     clock.lap("scenes")
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
-    summary = bag_summary(s.path, tables, cfg, findings, clock.laps, n_reasoned, derivations)
+    summary = bag_summary(
+        s.path, tables, cfg, findings, clock.laps, n_reasoned, derivations, reasoned_frames=frames
+    )
     if frames is not None:
         threshold = s.threshold
         summary["invocation"] = {

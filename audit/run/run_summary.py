@@ -70,6 +70,10 @@ def bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
         "findings_at_or_above_threshold": result.count_at_or_above(cfg.report.min_severity),
         "frames": result.n_frames,
         "frames_reasoned": result.frames_reasoned,
+        "frames_claimed": result.report.summary.get("frames_claimed"),
+        "frames_claimed_reasoned": result.report.summary.get("frames_claimed_reasoned"),
+        # set where too few claimed frames were reasoned on: zero findings are not a clean log
+        "too_few_reasoned": bool(result.report.summary.get("too_few_reasoned")),
         # the streams audited; empty: the log had nothing to audit (and a warning says so)
         "claim_sources": list(result.report.summary.get("inputs", {}).get("claim_sources", [])),
         "seconds": round(sum(result.timings_s.values()), 3),

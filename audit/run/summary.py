@@ -10,6 +10,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from audit import __version__
 from audit.config import AuditConfig
 from audit.ingest.tables import (
@@ -71,12 +73,21 @@ def bag_summary(
     laps: Mapping[str, float],
     n_reasoned: int,
     derivations: Any,
+    reasoned_frames: np.ndarray | None = None,
 ) -> dict[str, Any]:
+    """`reasoned_frames`: the frames the reasoning ran on (None: every frame)."""
     stats = derivations.stats
     sources = sorted([*tables.light_claims, *tables.object_claims])
     warnings = list(tables.warnings)
     if not sources:
         warnings.append(_nothing_to_audit(tables))
+    claimed = claimed_frames(tables)
+    n_claimed_reasoned = (
+        len(claimed) if reasoned_frames is None else int(np.isin(claimed, reasoned_frames).sum())
+    )
+    too_few = _too_few_reasoned(tables, cfg, len(claimed), n_claimed_reasoned)
+    if too_few:
+        warnings.append(too_few)
     summary: dict[str, Any] = dict(summary_counts(findings))
     summary.update(
         {
@@ -93,6 +104,9 @@ def bag_summary(
             },
             "frames_total": tables.n_frames,
             "frames_reasoned": n_reasoned,
+            # the frames where some claim stream makes a claim, and how many were reasoned on
+            "frames_claimed": len(claimed),
+            "frames_claimed_reasoned": n_claimed_reasoned,
             "coverage": _coverage(tables),
             "junctions_approximated": tables.junctions_approximated,
             "warnings": warnings,
@@ -102,7 +116,36 @@ def bag_summary(
             "versions": _versions(),
         }
     )
+    if too_few:
+        summary["too_few_reasoned"] = too_few  # report.md shows it at the top
     return summary
+
+
+def claimed_frames(tables: LogTables) -> np.ndarray:
+    """The frames (sorted, unique) where at least one claim stream of the log claims something."""
+    streams = [*tables.light_claims.values(), *tables.object_claims.values()]
+    parts = [df["frame"].to_numpy(np.int64) for df in streams if len(df)]
+    return np.unique(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
+
+
+def _too_few_reasoned(tables: LogTables, cfg: AuditConfig, claimed: int, reasoned: int) -> str:
+    """The warning for a log whose claims were mostly not reasoned on ("" where enough were):
+    its few or zero findings say little about the claims, so it must not read as clean."""
+    floor = cfg.report.min_reasoned_share
+    if claimed == 0 or reasoned >= floor * claimed:
+        return ""
+    why = ""
+    if cfg.invoke.mode == "uncertainty":
+        why = (
+            f"; [invoke] mode = 'uncertainty' reasons only where the model's "
+            f"{cfg.invoke.uncertainty} uncertainty passes the {cfg.invoke.threshold} threshold "
+            "(lower it, or use --invoke always, to audit more)"
+        )
+    return (
+        f"{tables.path}: only {reasoned} of the {claimed} claimed frames were reasoned on "
+        f"({reasoned / claimed:.0%}; [report] min_reasoned_share = {floor:g}){why}. Findings "
+        "were not sought on the other frames: few or no findings do not mean the claims are right"
+    )
 
 
 def _nothing_to_audit(tables: LogTables) -> str:
