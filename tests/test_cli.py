@@ -485,3 +485,31 @@ def test_reasoning_workers_take_no_stop_signal_before_their_handlers(
     for mask, ignores_ctrl_c in results:  # then unblocked, Ctrl-C ignored (the parent's to act)
         assert int(signal.SIGINT) not in mask and int(signal.SIGTERM) not in mask
         assert ignores_ctrl_c
+
+
+@pytest.mark.parametrize(
+    "argv", [["explain", "traffic_light.red_contradicted"], ["list-rules"], ["--help"]]
+)
+def test_output_into_a_closed_pipe_stops_quietly(argv: list[str]) -> None:
+    # `audit explain RULE | head -2`, made deterministic: the reader is gone before the first
+    # write (with `head` it depends on timing whether the write comes after head exits)
+    import os
+    import subprocess
+    import sys
+
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "audit", *argv],
+            stdout=write,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write)
+    assert done.stderr == ""  # no BrokenPipeError traceback, no "Exception ignored" line
+    # argparse itself swallows an OSError on writing its help (ArgumentParser._print_message)
+    # and exits 0; what the commands print ends in the documented 141
+    assert done.returncode == (0 if argv == ["--help"] else 141)

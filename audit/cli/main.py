@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from audit.cli.registry import COMMANDS
@@ -22,7 +23,9 @@ exit codes:
   2  the run failed: bad input, bad config, unknown rule pack, a log that cannot be audited
      (the other logs are still audited and reported)
   130, 143  stopped by Ctrl-C or SIGTERM; run-summary.json lists the logs done before it
+  141  the reader of the output went away (`audit explain RULE | head -2`): it stops quietly
 """
+EXIT_PIPE = 128 + 13  # what a shell reports for a command that SIGPIPE stopped
 
 # The modules that register subcommands (audit.cli.registry.command), imported by name: the
 # entry point lists its commands as data and no command module imports back into it.
@@ -100,18 +103,32 @@ _TOP_LEVEL = ("-h", "--help", "--version")  # options of `audit` itself, not of 
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        # `audit explain RULE | head -2`: the reader has what it wanted; no traceback
+        _silence_stdout()
+        return EXIT_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     args_list = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     # `audit LOG ...` is short for `audit run LOG ...`
     if args_list and args_list[0] not in COMMANDS and args_list[0] not in _TOP_LEVEL:
         args_list.insert(0, "run")
-    if not args_list:
-        parser.print_help()
-        return 2
-    args = parser.parse_args(args_list)
+    try:
+        if not args_list:
+            parser.print_help()
+            return 2
+        args = parser.parse_args(args_list)  # --help prints, then raises SystemExit
+    finally:
+        sys.stdout.flush()  # a closed pipe shows here, for main, not at the interpreter's exit
     restore = interrupt.install()
     try:
-        return int(args.func(args))
+        code = int(args.func(args))
+        sys.stdout.flush()
+        return code
     except Exception as err:
         if not isinstance(err, one_line_errors()):
             raise
@@ -122,3 +139,13 @@ def main(argv: list[str] | None = None) -> int:
         return interrupt.exit_code()
     finally:
         restore()
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's flush at exit cannot raise the
+    same BrokenPipeError again (Python docs, "Note on SIGPIPE")."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # a stdout with no file descriptor (a test's capture)
+        pass
