@@ -373,7 +373,7 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
     topics.update(parse_topic_overrides(getattr(args, "topic", []) or []))
     changes: dict[str, Any] = {"topics": topics}
     if getattr(args, "rules", None):
-        changes["rules"] = tuple(args.rules)
+        changes["rules"] = tuple(dict.fromkeys(args.rules))  # a pack named twice runs once
     if getattr(args, "perception", False):
         changes["perception"] = dataclasses.replace(cfg.perception, enabled=True)
     invoke: InvokeConfig = cfg.invoke

@@ -513,3 +513,24 @@ def test_output_into_a_closed_pipe_stops_quietly(argv: list[str]) -> None:
     # argparse itself swallows an OSError on writing its help (ArgumentParser._print_message)
     # and exits 0; what the commands print ends in the documented 141
     assert done.returncode == (0 if argv == ["--help"] else 141)
+
+
+def test_rules_takes_one_pack_per_use_and_leaves_the_log_alone(tmp_path: Path) -> None:
+    # `--rules traffic_light LOG` once took LOG for a second pack ("the following arguments
+    # are required: LOG"); now --rules takes one pack, and is repeated for several
+    bag = SAMPLES / "town_grid_100.bag"
+    assert (
+        main(["--rules", "traffic_light", str(bag), "--out", str(tmp_path / "a"), "--quiet"]) == 1
+    )
+    summary = json.loads((tmp_path / "a" / "town_grid_100" / "summary.json").read_text())
+    assert summary["inputs"]["rule_packs"] == ["traffic_light"]
+    assert set(summary["per_rule"]) <= {
+        "traffic_light.green_contradicted",
+        "traffic_light.red_contradicted",
+    }
+    again = ["--rules", "obstacle", "--rules", "traffic_light", "--rules", "obstacle"]
+    assert main([*again, str(bag), "--out", str(tmp_path / "b"), "--quiet"]) == 1
+    summary = json.loads((tmp_path / "b" / "town_grid_100" / "summary.json").read_text())
+    assert summary["inputs"]["rule_packs"] == ["obstacle", "traffic_light"]  # named twice: once
+    # the documented form, the option after the logs, still works
+    assert main([str(bag), "--out", str(tmp_path / "c"), "--quiet", "--rules", "obstacle"]) == 0

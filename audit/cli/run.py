@@ -51,9 +51,10 @@ def setup_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="TOML config file (docs/config.md)")
     p.add_argument(
         "--rules",
-        nargs="+",
+        action="append",
         metavar="PACK",
-        help="rule packs to run (default: all built-in; see audit list-rules)",
+        help="a rule pack to run, by name or path of a .dl file; repeat for several "
+        "(--rules traffic_light --rules obstacle; default: all built-in; see audit list-rules)",
     )
     p.add_argument(
         "--topic",
