@@ -45,6 +45,28 @@ def test_ci_runs_the_readme_commands() -> None:
     assert test.strip() in ci
 
 
+def test_quick_start_shows_a_finding(tmp_path: Path) -> None:
+    # the README's one line: install, audit the sample bag, then show the report; that last
+    # part once was `head -n 40`, which stopped two lines before the first incident
+    import shlex
+    import subprocess
+
+    from audit.cli import main
+
+    setup = re.findall(r"```sh\n(.*?)\n```", README, flags=re.S)[0]
+    audit_cmd, show = setup.split("&&")[-1].split(";", 1)
+    args = shlex.split(audit_cmd)
+    assert args[0] == "audit" and "--out" not in args  # so the output is audit-out/
+    logs = [str(ROOT / a) if a.startswith("sample_bags/") else a for a in args[1:]]
+    assert main([*logs, "--out", str(tmp_path / "audit-out"), "--quiet"]) == 1
+    shown = subprocess.run(
+        ["bash", "-c", show], cwd=tmp_path, capture_output=True, text=True, check=True
+    ).stdout
+    assert "### 0. `traffic_light.red_contradicted`" in shown
+    assert "> Claimed red from frame" in shown  # the explanation a person reads
+    assert "![bird's-eye view of finding 0]" in shown
+
+
 def test_config_doc_parses_and_covers_every_key() -> None:
     doc = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
     block = re.search(r"```toml\n(.*?)\n```", doc, flags=re.S)
