@@ -67,6 +67,21 @@ def test_quick_start_shows_a_finding(tmp_path: Path) -> None:
     assert "![bird's-eye view of finding 0]" in shown
 
 
+@pytest.mark.parametrize(
+    "doc", ["README.md", *sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))]
+)
+def test_docs_point_only_at_files_in_the_repository(doc: str) -> None:
+    # docs/ARCHITECTURE.md once began "Read `../shared/STYLE.md`", a file no clone has
+    path = ROOT / doc
+    text = path.read_text(encoding="utf-8")
+    links = [t for t in re.findall(r"\]\(([^)\s]+)\)", text) if not re.match(r"[a-z]+:|#", t)]
+    outside = re.findall(r"`(\.\./[^`\s]*)`", text)  # a path written as code, not linked
+    for target in [*links, *outside]:
+        resolved = (path.parent / target.split("#")[0]).resolve()
+        assert ROOT in resolved.parents, f"{doc} points outside the repository: {target}"
+        assert resolved.exists(), f"{doc} points at a missing file: {target}"
+
+
 def test_config_doc_parses_and_covers_every_key() -> None:
     doc = (ROOT / "docs" / "config.md").read_text(encoding="utf-8")
     block = re.search(r"```toml\n(.*?)\n```", doc, flags=re.S)
