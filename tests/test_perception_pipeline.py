@@ -4,6 +4,7 @@ its claims audited as `offline/traffic_light`, both invocation modes, and the fr
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -218,6 +219,14 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
 
     merged, apart = offline(tmp_path), offline(split)
     assert 0 < len(merged) < len(apart) / 2
+    # docs/findings.md states these counts (it once said 11 into 2 where the run gave 12 into 4)
+    doc = (SAMPLES.parent / "docs" / "findings.md").read_text()
+    stated = re.search(
+        r"the model's \(`offline/traffic_light`\) (\d+) findings with `--merge-gap 0` into (\d+)",
+        doc,
+    )
+    assert stated, "docs/findings.md no longer states the merge-gap example"
+    assert (int(stated.group(1)), int(stated.group(2))) == (len(apart), len(merged))
     assert merged["first_frame"].min() == apart["first_frame"].min()
     assert merged["last_frame"].max() == apart["last_frame"].max()
 
