@@ -11,7 +11,6 @@ Confidence of an incident = coverage × agreement, where
 
 from __future__ import annotations
 
-import string
 from collections import Counter
 from collections.abc import Mapping, Sequence
 
@@ -23,6 +22,7 @@ from datalog.evidence import generic_evidence
 from datalog.findings import Finding, FrameVerdict
 from datalog.pack import FactIndex, RulePack, RuleSpec
 from datalog.reason import Derivations, Violation
+from datalog.template import TemplateFault, fill_template
 from datalog.vocab import LightState
 
 
@@ -64,16 +64,13 @@ def _stamp(stamps_ns: np.ndarray, frame: int) -> int:
     return int(stamps_ns[frame])
 
 
-class _Fields(dict[str, str]):
-    def __missing__(self, key: str) -> str:
-        raise RuleError(f"explanation field {{{key}}} was not filled by the evidence")
-
-
 def _fill(template: str, fields: Mapping[str, str]) -> str:
+    """A template checked at load (datalog.registry) filled with the incident's fields;
+    a field the evidence function did not fill is the pack's fault, named here."""
     try:
-        return string.Formatter().vformat(template, (), _Fields(fields))
-    except (ValueError, IndexError) as err:  # a format spec or index the text cannot take
-        raise RuleError(f"explanation template {template!r}: {err}") from err
+        return fill_template(template, fields)
+    except TemplateFault as fault:
+        raise RuleError(f"explanation template {template!r}: {fault.token} {fault.why}") from fault
 
 
 def _bridged(firing: int, span: int) -> str:

@@ -11,7 +11,6 @@ fault is a RuleError naming the pack, the file and the key or line.
 
 from __future__ import annotations
 
-import string
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from datalog.pack import (
     RuleSpec,
     SubRule,
 )
+from datalog.template import TemplateFault, fill_template, parse_template
 from datalog.vocab import SIGNALS, Severity
 
 PACK_DIR = Path(__file__).resolve().parent / "packs"
@@ -180,26 +180,29 @@ def _resolve_params(
 
 
 def _substitute(pack: str, path: Path, text: str, params: Mapping[str, int]) -> str:
+    """The .dl text with its `{param}` placeholders filled (datalog.template's grammar)."""
     try:
-        for _lit, fname, _spec, _conv in string.Formatter().parse(text):
-            if fname is not None and fname not in params:
-                raise RuleError(
-                    f"pack {pack}, {path.name}: placeholder {{{fname}}} is no parameter"
-                )
-        return text.format_map(params)
-    except ValueError as err:  # a lone brace or a bad format spec
-        raise RuleError(f"pack {pack}, {path.name}: bad placeholder ({err})") from err
-
-
-def _template_fields(pack: str, where: str, template: str) -> set[str]:
-    try:
-        return {f for _l, f, _s, _c in string.Formatter().parse(template) if f}
-    except ValueError as err:  # a lone brace
-        raise RuleError(f"pack {pack}, {where}: bad template ({err})") from err
+        parts = parse_template(text)
+    except TemplateFault as fault:
+        raise RuleError(
+            f"pack {pack}, {path} line {fault.line}: bad placeholder {fault.token!r}: {fault.why}"
+        ) from fault
+    for is_field, name in parts:
+        if is_field and name not in params:
+            raise RuleError(f"pack {pack}, {path.name}: placeholder {{{name}}} is no parameter")
+    return fill_template(text, params)
 
 
 def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> None:
-    bad = sorted(_template_fields(pack, where, template) - allowed)
+    """A template is checked as the pack loads: every token in datalog.template's grammar,
+    every field one the evidence fills."""
+    try:
+        parts = parse_template(template)
+    except TemplateFault as fault:
+        raise RuleError(
+            f"pack {pack}, {where}: bad template token {fault.token!r}: {fault.why}"
+        ) from fault
+    bad = sorted(name for is_field, name in parts if is_field and name not in allowed)
     if bad:
         raise RuleError(
             f"pack {pack}, {where}: template field {{{bad[0]}}} is not an evidence "
@@ -281,12 +284,12 @@ def _load(
         )
     allowed = set(text_fields) | GENERIC_FIELDS
     at = f"pack {name}, {where}"
-    subrules = tuple(_subrule(name, where, s, allowed) for s in _tables(meta, "subrules", at))
+    subrules = tuple(_subrule(name, toml_path, s, allowed) for s in _tables(meta, "subrules", at))
     exceptions = tuple(
         ExceptionSpec(_str(e, "id", where), _str(e, "description", where, ""))
         for e in _tables(meta, "exceptions", at)
     )
-    rule_specs = tuple(_rule_spec(name, where, r, allowed) for r in _tables(meta, "rules", at))
+    rule_specs = tuple(_rule_spec(name, toml_path, r, allowed) for r in _tables(meta, "rules", at))
     inferred = head.get("inferred")
     _check_declared(name, where, arities, subrules, exceptions, rule_specs, inferred)
     return RulePack(
@@ -309,8 +312,8 @@ def _load(
     )
 
 
-def _subrule(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]) -> SubRule:
-    at = f"{where} [[subrules]]"
+def _subrule(pack: str, toml: Path, data: Mapping[str, Any], allowed: set[str]) -> SubRule:
+    at = f"{toml.name} [[subrules]]"
     _known_keys(data, {"id", "head", "witness", "description", "clause"}, f"pack {pack}, {at}")
     sub = SubRule(
         id=_str(data, "id", at),
@@ -319,12 +322,12 @@ def _subrule(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]) 
         description=_str(data, "description", at, ""),
         clause=_str(data, "clause", at, ""),
     )
-    _check_template(pack, f"{at} {sub.id}", sub.clause, allowed)
+    _check_template(pack, f"{toml} [[subrules]] {sub.id} clause", sub.clause, allowed)
     return sub
 
 
-def _rule_spec(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]) -> RuleSpec:
-    at = f"{where} [[rules]]"
+def _rule_spec(pack: str, toml: Path, data: Mapping[str, Any], allowed: set[str]) -> RuleSpec:
+    at = f"{toml.name} [[rules]]"
     keys = {"id", "head", "severity", "claimed", "inferred", "description", "explanation"}
     _known_keys(data, keys, f"pack {pack}, {at}")
     rule_id = _str(data, "id", at)
@@ -345,7 +348,7 @@ def _rule_spec(pack: str, where: str, data: Mapping[str, Any], allowed: set[str]
         description=_str(data, "description", at, ""),
         explanation=_str(data, "explanation", at),
     )
-    _check_template(pack, f"{at} {rule_id}", spec.explanation, allowed)
+    _check_template(pack, f"{toml} [[rules]] {rule_id} explanation", spec.explanation, allowed)
     return spec
 
 
