@@ -7,6 +7,7 @@ from pathlib import Path
 
 from datalog.findings import Finding
 from reports.birdseye import write_scene_png
+from reports.escape import md_code, md_text
 from reports.model import BagReport, summary_counts
 from reports.registry import WriteOptions, register_writer
 from reports.tables import CHAIN_SEP, FINDINGS_CSV, write_text
@@ -17,17 +18,6 @@ IMG_DIR = "img"
 
 def picture_name(index: int) -> str:
     return f"{IMG_DIR}/finding_{index}.png"
-
-
-def _cell(value: object) -> str:
-    """Text safe inside one markdown table cell."""
-    return str(value).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
-
-
-def _code(value: object) -> str:
-    text = str(value).replace("\n", " ")
-    fence = "``" if "`" in text else "`"
-    return f"{fence}{text}{fence}" if text else '""'
 
 
 def _seconds(ns: int) -> str:
@@ -41,7 +31,7 @@ def _summary_section(report: BagReport) -> list[str]:
     too_few = s.get("too_few_reasoned")
     if isinstance(too_few, str) and too_few:
         lines += [f"**Warning:** {too_few}.", ""]
-    lines.append(f"- input: {_code(report.path)}")
+    lines.append(f"- input: {md_code(report.path)}")
     lines.append(f"- findings: {counts['findings']}")
     if "frames_reasoned" in s or "frames_total" in s:
         total = s.get("frames_total", "not recorded")
@@ -50,18 +40,21 @@ def _summary_section(report: BagReport) -> list[str]:
         if isinstance(gate, Mapping) and isinstance(gate.get("threshold_value"), int | float):
             claims = " and the model claims not red" if gate.get("claims") == "not_red" else ""
             line += (
-                f" (where {gate.get('uncertainty', 'model')} uncertainty > "
-                f"{gate['threshold_value']:.3f}, {gate.get('threshold', '')} threshold{claims})"
+                f" (where {md_text(gate.get('uncertainty', 'model'))} uncertainty > "
+                f"{gate['threshold_value']:.3f}, {md_text(gate.get('threshold', ''))} "
+                f"threshold{claims})"
             )
         claimed, reasoned = s.get("frames_claimed"), s.get("frames_claimed_reasoned")
         if isinstance(too_few, str) and too_few and isinstance(claimed, int):
             line += f"; of the {claimed} claimed frames: {reasoned}"
         lines.append(line)
     if "run_time_s" in s:
-        lines.append(f"- run time: {s['run_time_s']} s")
+        lines.append(f"- run time: {md_text(s['run_time_s'])} s")
     versions = s.get("versions")
     if isinstance(versions, Mapping) and versions:
-        lines.append("- versions: " + ", ".join(f"{k} {v}" for k, v in versions.items()))
+        lines.append(
+            "- versions: " + ", ".join(f"{md_text(k)} {md_text(v)}" for k, v in versions.items())
+        )
     lines.append("")
     rows = counts["by_rule_source"]
     assert isinstance(rows, list)
@@ -78,7 +71,7 @@ def _summary_section(report: BagReport) -> list[str]:
     lines += ["| rule | source | incidents | frames |", "|---|---|---:|---:|"]
     for row in rows:
         lines.append(
-            f"| {_cell(row['rule_id'])} | {_cell(row['source'])} | {row['findings']} "
+            f"| {md_text(row['rule_id'])} | {md_text(row['source'])} | {row['findings']} "
             f"| {row['frames']} |"
         )
     lines.append("")
@@ -124,12 +117,13 @@ def _coverage_section(summary: Mapping[str, object]) -> list[str]:
         if served_by:
             note = f"{note}; served by {served_by}" if note else f"served by {served_by}"
         lines.append(
-            f"| {_cell(role)} | {_cell(topic)} | {'yes' if usable else 'no'} "
-            f"| {info.get('messages', '')} | {info.get('matched_frames', '')} | {_cell(note)} |"
+            f"| {md_text(role)} | {md_text(topic)} | {'yes' if usable else 'no'} "
+            f"| {md_text(info.get('messages', ''))} | {md_text(info.get('matched_frames', ''))} "
+            f"| {md_text(note)} |"
         )
         if not usable and not served_by:
             missing[_role_group(str(role), info)].append(
-                f"{role} ({topic}{': ' + note if note else ''})"
+                md_text(f"{role} ({topic}{': ' + note if note else ''})")
             )
     lines.append("")
     for group, items in missing.items():
@@ -145,24 +139,24 @@ def _coverage_section(summary: Mapping[str, object]) -> list[str]:
         ]
     warnings = summary.get("warnings")
     if isinstance(warnings, Sequence) and not isinstance(warnings, str) and warnings:
-        lines += ["Warnings:", ""] + [f"- {w}" for w in warnings] + [""]
+        lines += ["Warnings:", ""] + [f"- {md_text(w)}" for w in warnings] + [""]
     return lines
 
 
 def _explanation(text: str) -> list[str]:
-    return [f"> {line}" if line else ">" for line in text.split("\n")]
+    return [f"> {md_text(line)}" if line else ">" for line in text.split("\n")]
 
 
 def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> list[str]:
     chain = CHAIN_SEP.join(f.chain) if f.chain else "(none recorded)"
     lines = [
-        f"### {n}. `{f.rule_id}` on `{f.source}`",
+        f"### {n}. {md_code(f.rule_id)} on {md_code(f.source)}",
         "",
         f"- frames: {f.first_frame}–{f.last_frame} ({f.frames} {_plural(f.frames, 'frame')})",
         f"- time: {_seconds(f.start_ns)} – {_seconds(f.end_ns)} (stamp_ns {f.start_ns}–{f.end_ns})",
-        f"- claimed: {_code(f.claimed)}, inferred: {_code(f.inferred)}",
+        f"- claimed: {md_code(f.claimed)}, inferred: {md_code(f.inferred)}",
         f"- confidence: {f.confidence:.2f}, severity: {f.severity}",
-        f"- chain: {_code(chain)}",
+        f"- chain: {md_code(chain)}",
         "",
         *_explanation(f.explanation),
         "",
@@ -194,7 +188,7 @@ def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> li
             write_scene_png(folder / name, report.scenes[i])
             pictures[i] = name
             written.append(Path(name))
-    lines = [f"# Audit report: {report.bag}", ""]
+    lines = [f"# Audit report: {md_text(report.bag)}", ""]
     lines += _summary_section(report)
     lines += _coverage_section(report.summary)
     lines += ["## Incidents", ""]

@@ -8,7 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from reports.markdown import _cell
+from reports.escape import md_link_target, md_text
 
 
 def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
@@ -24,7 +24,7 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
         f"Exit code {summary.get('exit_code', '')}."
     )
     if summary.get("error"):
-        lines += ["", f"The run stopped: {_cell(summary['error'])}."]
+        lines += ["", f"The run stopped: {md_text(summary['error'])}."]
     lines += [
         "",
         "| log | status | findings | at or above threshold | frames | frames reasoned "
@@ -41,7 +41,7 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
             status = f"{status}: {b['error']}"
         warnings = b.get("warnings")
         lines.append(
-            f"| {_cell(b.get('input', ''))} | {_cell(status)} | {b.get('findings', '')} "
+            f"| {md_text(b.get('input', ''))} | {md_text(status)} | {b.get('findings', '')} "
             f"| {b.get('findings_at_or_above_threshold', '')} | {b.get('frames', '')} "
             f"| {_reasoned(b)} | {len(warnings) if isinstance(warnings, list) else ''} "
             f"| {report} |"
@@ -51,7 +51,7 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
         lines += [
             "",
             f"{len(nothing)} of the audited logs had no claim stream, so their zero findings "
-            "mean nothing was audited: " + ", ".join(_cell(b["input"]) for b in nothing) + ".",
+            "mean nothing was audited: " + ", ".join(md_text(b["input"]) for b in nothing) + ".",
         ]
     few = [b for b in bags if b.get("status") == "ok" and b.get("too_few_reasoned")]
     if few:
@@ -86,4 +86,4 @@ def _link(target: Path, out: Path) -> str:
         rel = Path(os.path.relpath(target, out))
     except ValueError:  # another drive (Windows): the absolute path then
         rel = target
-    return rel.as_posix().replace(" ", "%20").replace("(", "%28").replace(")", "%29")
+    return md_link_target(rel.as_posix())

@@ -102,7 +102,7 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     index = (tmp_path / "c" / "index.md").read_text()
     assert "2 logs: 1 audited" in index and "Exit code 2" in index
     assert f"| {broken} | failed: " in index
-    links = re.findall(r"\[report\.md\]\(([^)]+)\)", index)
+    links = re.findall(r"\[report\.md\]\(<([^>]+)>\)", index)
     assert links == ["clean_grid/report.md"] and (tmp_path / "c" / links[0]).is_file()
     _one_error_line(capsys.readouterr().err)
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from audit.cli.progress import Progress
 from audit.cli.registry import command
 from audit.cli.run import ensure_out, find_logs, setup_run
+from audit.cli.terminal import lines_for_terminal
 from audit.config import build_config
 from audit.errors import ConfigError
 
@@ -66,12 +67,12 @@ def eval_cmd(args: argparse.Namespace) -> int:
         args.logs, manifests, cfg, args.out, progress, tolerance_frames=args.tolerance_frames
     )
     progress.close()
-    print(tables.incidents.to_string(index=False))
+    print(lines_for_terminal(tables.incidents.to_string(index=False)))
     if tables.frames is not None and tables.uncertainty is not None:
         print()
-        print(tables.frames.to_string(index=False))
+        print(lines_for_terminal(tables.frames.to_string(index=False)))
         print()
-        print(f1_gain_retention(tables.frames).to_string(index=False))
+        print(lines_for_terminal(f1_gain_retention(tables.frames).to_string(index=False)))
         print()
-        print(tables.uncertainty.to_string(index=False))
+        print(lines_for_terminal(tables.uncertainty.to_string(index=False)))
     return 0

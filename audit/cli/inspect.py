@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 
 from audit.cli.registry import command
+from audit.cli.terminal import for_terminal, lines_for_terminal
 
 
 def _setup_list_rules(p: argparse.ArgumentParser) -> None:
@@ -20,10 +21,10 @@ def list_rules_cmd(args: argparse.Namespace) -> int:
     rules = list_rules()
     for name in names:
         pack = load_pack(name)  # a RuleError is one line and exit 2 (audit.cli.main.main)
-        print(f"{pack.name}: {pack.description}")
+        print(for_terminal(f"{pack.name}: {pack.description}"))
         for rule in rules:
             if rule.pack == pack.name:
-                print(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}")
+                print(for_terminal(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}"))
     return 0
 
 
@@ -39,7 +40,9 @@ def _setup_explain(p: argparse.ArgumentParser) -> None:
 def explain_cmd(args: argparse.Namespace) -> int:
     from datalog import explain_rule
 
-    print(explain_rule(args.rule))  # an unknown rule: RuleError, one line (audit.cli.main.main)
+    print(
+        lines_for_terminal(explain_rule(args.rule))
+    )  # an unknown rule: RuleError, one line (audit.cli.main.main)
     return 0
 
 

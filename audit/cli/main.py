@@ -13,6 +13,7 @@ import os
 import sys
 
 from audit.cli.registry import COMMANDS
+from audit.cli.terminal import for_terminal
 from audit.errors import one_line_errors
 from audit.run import interrupt
 
@@ -132,7 +133,7 @@ def _main(argv: list[str] | None) -> int:
     except Exception as err:
         if not isinstance(err, one_line_errors()):
             raise
-        print(f"audit: error: {err}", file=sys.stderr)
+        print(f"audit: error: {for_terminal(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"audit: {interrupt.describe()}", file=sys.stderr)

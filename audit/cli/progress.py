@@ -7,6 +7,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from audit.cli.terminal import for_terminal
+
 
 class Progress:
     """Progress on stderr: a tqdm bar over the logs when stderr is a terminal, else one line
@@ -40,11 +42,13 @@ class Progress:
         if self.quiet:
             return
         if not self.bar.disable:
-            self.bar.set_postfix_str(f"{self.name}: {stage}")
+            self.bar.set_postfix_str(for_terminal(f"{self.name}: {stage}"))
             return
         print(
-            f"[{self.index}/{self.total}] {self.name}: {stage} "
-            f"({time.perf_counter() - self.t0:.1f} s)",
+            for_terminal(
+                f"[{self.index}/{self.total}] {self.name}: {stage} "
+                f"({time.perf_counter() - self.t0:.1f} s)"
+            ),
             file=sys.stderr,
             flush=True,
         )
@@ -66,7 +70,7 @@ class Progress:
                 f"{outcome.path}: {len(result.findings)} finding(s) in {result.n_frames} "
                 f"frames{nothing}{said} -> {self.out / result.report.bag}/report.md"
             )
-        self.bar.write(line, file=sys.stderr)
+        self.bar.write(for_terminal(line), file=sys.stderr)
 
     def close(self) -> None:
         if self.index:

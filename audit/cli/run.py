@@ -10,6 +10,7 @@ from pathlib import Path
 from audit.cli.main import EXIT_CODES
 from audit.cli.progress import Progress
 from audit.cli.registry import command
+from audit.cli.terminal import for_terminal
 from audit.config import INVOKE_CLAIMS, INVOKE_MODES, UNCERTAINTY_KINDS, build_config
 from audit.errors import ConfigError
 
@@ -169,9 +170,11 @@ def run(args: argparse.Namespace) -> int:
     write_run_summary(args.out, summary)
     if not args.quiet and len(logs) > 1:
         print(
-            f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
-            f"({summary['logs_with_findings']} with findings), {summary['failed']} failed "
-            f"-> {args.out / 'run-summary.json'}",
+            for_terminal(
+                f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
+                f"({summary['logs_with_findings']} with findings), {summary['failed']} failed "
+                f"-> {args.out / 'run-summary.json'}"
+            ),
             file=sys.stderr,
         )
     return int(summary["exit_code"])

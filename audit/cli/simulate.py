@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from audit.cli.registry import command
+from audit.cli.terminal import for_terminal
 from audit.errors import SimulationError
 from audit.sim.config import (
     CONTAINERS,
@@ -192,9 +193,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     def progress(msg: str) -> None:
-        print(f"simulate: {msg}", file=sys.stderr)
+        print(for_terminal(f"simulate: {msg}"), file=sys.stderr)
 
     paths = simulate(cfg, None if args.quiet else progress)
     for path in paths:
-        print(path)
+        print(for_terminal(path))
     return 0

@@ -10,6 +10,7 @@ import pandas as pd
 from audit.atomic import write_text_atomic
 from audit.errors import EvaluationError
 from audit.scoring.frames import f1_gain_retention
+from reports.escape import md_text
 
 EVAL_CSV = "eval.csv"
 EVAL_MD = "eval.md"
@@ -18,7 +19,9 @@ EVAL_MD = "eval.md"
 def _fmt(value: object) -> str:
     if isinstance(value, float):
         return "n/a" if math.isnan(value) else f"{value:.3f}"
-    return str(value).replace("|", "\\|")
+    if isinstance(value, int):
+        return str(value)
+    return md_text(value)  # a log's name is data: no cell break, link or HTML from it
 
 
 def eval_markdown(table: pd.DataFrame) -> str:
