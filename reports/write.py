@@ -1,10 +1,10 @@
-"""write_reports(): every writer into a temporary sibling folder, then one rename into place."""
+"""write_reports(): every writer into a temporary sibling folder, then one swap into place
+(reports/swap.py: the log folder's lock, its stale temporaries, the swap)."""
 
 from __future__ import annotations
 
-import os
+import contextlib
 import shutil
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,29 +16,13 @@ import reports.timeline  # noqa: F401
 from reports.errors import ReportError
 from reports.model import BagReport
 from reports.registry import WriteOptions, get_writer, list_writers
+from reports.swap import clean_stale, log_lock, new_temp, swap_into_place
 
 
 def _check_bag_name(bag: str) -> None:
     # the bag name becomes one folder name: no separators, no dot-names (those are temporaries)
     if not bag or bag.startswith(".") or "/" in bag or "\\" in bag or "\x00" in bag:
         raise ReportError(f"bag name {bag!r} cannot be a report folder name")
-
-
-def _swap_into_place(tmp: Path, final: Path) -> None:
-    """Replace `final` by `tmp`; on failure the previous `final` is back where it was."""
-    if final.exists() and not final.is_dir():
-        raise ReportError(f"{final}: exists and is not a folder")
-    if not final.exists():
-        os.rename(tmp, final)
-        return
-    old = final.with_name(f".{final.name}.old-{uuid.uuid4().hex[:8]}")
-    os.rename(final, old)
-    try:
-        os.rename(tmp, final)
-    except OSError:
-        os.rename(old, final)
-        raise
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def write_reports(
@@ -57,31 +41,33 @@ def write_reports(
     _check_bag_name(report.bag)
     opts = options or WriteOptions()
     out = Path(out_dir)
-    final = out / report.bag
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        # not tempfile.mkdtemp: its 0700 would survive the rename, and a nightly report folder
-        # must be as readable as any folder the user makes (mkdir honours the umask)
-        tmp = out / f".{report.bag}.tmp-{uuid.uuid4().hex}"
-        tmp.mkdir()
-    except OSError as err:
-        raise ReportError(f"{out}: cannot create the report folder ({err})") from err
-    try:
-        written: list[Path] = []
-        for name, fn in zip(names, fns):
-            try:
-                written += fn(tmp, report, opts)
-            except ReportError:
-                raise
-            except Exception as err:  # a writer's bug still names the folder at fault
-                raise ReportError(f"{final}: writer {name!r} failed ({err})") from err
+    bag = report.bag
+    final = out / bag
+    with contextlib.ExitStack() as stack:
         try:
-            _swap_into_place(tmp, final)
+            out.mkdir(parents=True, exist_ok=True)
+            with log_lock(out, bag):
+                clean_stale(out, bag)  # what a killed writer of this log left
+                tmp = stack.enter_context(new_temp(out, bag))
         except OSError as err:
-            raise ReportError(
-                f"{final}: cannot move the finished report into place ({err})"
-            ) from err
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            raise ReportError(f"{out}: cannot create the report folder ({err})") from err
+        try:
+            written: list[Path] = []
+            for name, fn in zip(names, fns):
+                try:
+                    written += fn(tmp, report, opts)
+                except ReportError:
+                    raise
+                except Exception as err:  # a writer's bug still names the folder at fault
+                    raise ReportError(f"{final}: writer {name!r} failed ({err})") from err
+            try:
+                with log_lock(out, bag):
+                    swap_into_place(tmp, final)
+            except OSError as err:
+                raise ReportError(
+                    f"{final}: cannot move the finished report into place ({err})"
+                ) from err
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     return [final / p for p in written]
