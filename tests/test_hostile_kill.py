@@ -1,13 +1,17 @@
-"""After kill -9: a log's stale temporaries are cleaned at its next write, and two writers of
-one log folder cannot break it."""
+"""After kill -9: a log's stale temporaries are cleaned at its next write, a --jobs worker
+does not outlive its run, and two writers of one log folder cannot break it."""
 
 from __future__ import annotations
 
 import multiprocessing
 import os
+import shutil
 import signal
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -16,6 +20,8 @@ from test_reports_writers import _report
 import reports.registry as registry
 from reports import ReportError, write_reports
 
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_bags" / "town_grid_100.bag"
 FORK = multiprocessing.get_context("fork")
 
 
@@ -118,3 +124,77 @@ def test_two_writers_of_one_log_leave_one_whole_folder(tmp_path: Path) -> None:
     probe_b.mkdir()
     if _exchange(probe_a, probe_b):  # an atomic swap: a reader never finds the folder gone
         assert missing == []
+
+
+# --- a --jobs 2 run whose parent is killed -------------------------------------------------
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's wait is missing
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+@pytest.fixture
+def two_logs(tmp_path: Path) -> Iterator[list[Path]]:
+    logs = [tmp_path / "one.bag", tmp_path / "two.bag"]
+    for log in logs:
+        shutil.copy(SAMPLE, log)
+    yield logs
+
+
+def kill_parent_of_jobs_run(logs: list[Path], out: Path) -> list[int]:
+    """Start `audit LOGS --jobs 2`, SIGKILL it once its two workers run; return the pids of
+    every process it had started that is still alive 5 s later."""
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "audit", *map(str, logs), "--jobs", "2", "--out", str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        _wait_for(lambda: sum("spawn_main" in _cmdline(p) for p in _children(parent.pid)) >= 2, 60)
+        time.sleep(1.0)  # the workers are in their logs
+        started = _children(parent.pid)
+        started += [g for c in started for g in _children(c)]
+    finally:
+        parent.kill()
+        parent.wait()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(_alive(p) for p in started):
+        time.sleep(0.1)
+    survivors = [p for p in started if _alive(p)]
+    for pid in survivors:  # leave nothing behind a failed test
+        os.kill(pid, signal.SIGKILL)
+    return survivors
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_no_worker_outlives_a_killed_jobs_run(two_logs: list[Path], tmp_path: Path) -> None:
+    for attempt in range(3):
+        out = tmp_path / f"out{attempt}"
+        assert kill_parent_of_jobs_run(two_logs, out) == [], f"attempt {attempt}"
+        # the workers unwound their logs: no temporary is left behind either
+        assert not list(out.glob(".*.tmp-*"))

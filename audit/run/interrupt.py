@@ -9,8 +9,12 @@ before it, and the CLI exits with 128 + the signal's number (130 for Ctrl-C, 143
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
+import sys
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -94,22 +98,59 @@ def describe() -> str:
 
 _stopping = False
 _in_job = False
+_parent: int | None = None  # the run's process, whose death ends this worker
+_orphaned = False
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+ORPHAN_POLL_S = 1.0  # where there is no parent-death signal: how often the parent is looked for
 
 
 def _on_worker_signal(signum: int, frame: FrameType | None) -> None:
-    global _stopping, _received
+    global _stopping, _received, _orphaned
     first = not _stopping
     _stopping = True
     _received = signal.Signals(signum)
+    if _parent is not None and os.getppid() != _parent:
+        # the run is gone (kill -9): nobody will send another job or read an answer, so the
+        # worker unwinds the log it is on (its temp folder goes) and exits
+        _orphaned = True
+        if not _in_job:
+            os._exit(128 + signum)
     if first and _in_job:
         raise KeyboardInterrupt
 
 
-def install_worker() -> None:
+def install_worker(parent: int | None = None) -> None:
     """A worker's handler for SIGTERM (sent by the parent) and SIGINT (Ctrl-C, which reaches
-    every process in the terminal's group)."""
+    every process in the terminal's group). With `parent` (the run's pid) the worker also
+    exits when that process dies: Linux sends it SIGTERM then (PR_SET_PDEATHSIG), elsewhere a
+    thread looks for the parent every ORPHAN_POLL_S; a parent already gone ends it at once."""
+    global _parent
     signal.signal(signal.SIGTERM, _on_worker_signal)
     signal.signal(signal.SIGINT, _on_worker_signal)
+    if parent is None:
+        return
+    _parent = parent
+    if not _ask_parent_death_signal():
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # it died before the signal was asked for
+        os._exit(128 + signal.SIGTERM)
+
+
+def _ask_parent_death_signal() -> bool:
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (AttributeError, OSError):
+        return False
+    return bool(prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0)
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL_S)
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def run_stoppable(fn: Callable[[], T]) -> T | None:
@@ -125,3 +166,5 @@ def run_stoppable(fn: Callable[[], T]) -> T | None:
         return None
     finally:
         _in_job = False
+        if _orphaned:
+            os._exit(128 + int(_received))

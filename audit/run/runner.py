@@ -139,8 +139,12 @@ def _run_parallel(
     done: dict[int, BagOutcome] = {}
     stop: BaseException | None = None
     # spawn, not fork: a fresh interpreter per worker shares no torch or pyDatalog state
+    # each worker exits when this process dies (kill -9 included): install_worker(our pid)
     pool = ProcessPoolExecutor(
-        jobs, mp_context=multiprocessing.get_context("spawn"), initializer=interrupt.install_worker
+        jobs,
+        mp_context=multiprocessing.get_context("spawn"),
+        initializer=interrupt.install_worker,
+        initargs=(os.getpid(),),
     )
     pending: dict[Future[BagOutcome | None], int] = {}
 
