@@ -137,3 +137,10 @@ def test_index_md_escapes_the_names_and_links_every_report(
     rows = [ln for ln in text.split("\n") if ln.startswith("| ") and ("good" in ln or "bad" in ln)]
     assert len(rows) == 2
     assert all(len(_unescaped(row, "|")) == 8 for row in rows)  # seven cells, none split
+
+
+def test_the_terminal_and_the_reports_show_a_name_alike() -> None:
+    from audit.cli.terminal import for_terminal
+
+    name = HOSTILE + "\udce9\U000e0001\u2028\x7f\x9b"
+    assert for_terminal(name) == visible(name)
