@@ -113,20 +113,28 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    args_list = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    # `audit LOG ...` is short for `audit run LOG ...`
-    if args_list and args_list[0] not in COMMANDS and args_list[0] not in _TOP_LEVEL:
-        args_list.insert(0, "run")
-    try:
-        if not args_list:
-            parser.print_help()
-            return 2
-        args = parser.parse_args(args_list)  # --help prints, then raises SystemExit
-    finally:
-        sys.stdout.flush()  # a closed pipe shows here, for main, not at the interpreter's exit
+    # first: a SIGTERM in the first seconds ends the run like a later one (exit 143, and for
+    # `audit run` its run-summary.json); while the parser is built it only sets a flag
     restore = interrupt.install()
     try:
+        with interrupt.deferred():
+            args_list = list(sys.argv[1:] if argv is None else argv)
+            parser = build_parser()
+            # `audit LOG ...` is short for `audit run LOG ...`
+            if args_list and args_list[0] not in COMMANDS and args_list[0] not in _TOP_LEVEL:
+                args_list.insert(0, "run")
+            if not args_list:
+                parser.print_help()
+                return 2
+            try:
+                args = parser.parse_args(args_list)  # --help prints, then raises SystemExit
+            finally:
+                sys.stdout.flush()  # a closed pipe shows here, for main, not at exit
+        if interrupt.requested():
+            on_stop = getattr(args, "on_early_stop", None)  # a command's record of the stop
+            if on_stop is not None:
+                on_stop(args)
+            raise KeyboardInterrupt
         code = int(args.func(args))
         sys.stdout.flush()
         return code

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 from pathlib import Path
@@ -11,7 +12,13 @@ from audit.cli.main import EXIT_CODES
 from audit.cli.progress import Progress
 from audit.cli.registry import command
 from audit.cli.terminal import for_terminal
-from audit.config import INVOKE_CLAIMS, INVOKE_MODES, UNCERTAINTY_KINDS, build_config
+from audit.config import (
+    INVOKE_CLAIMS,
+    INVOKE_MODES,
+    UNCERTAINTY_KINDS,
+    AuditConfig,
+    build_config,
+)
 from audit.errors import ConfigError
 
 RUN_EPILOG = (
@@ -105,6 +112,8 @@ def setup_run(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--workers", type=int, help="processes for the reasoning windows")
     if p.prog == "audit run":  # `audit eval` audits its logs one by one
+        # a stop while the parser is built (audit.cli.main) still leaves the run's summary
+        p.set_defaults(on_early_stop=lambda args: stopped_before_the_first_log(args.out, args.logs))
         p.add_argument(
             "--jobs",
             type=int,
@@ -137,19 +146,27 @@ def find_logs(args: argparse.Namespace) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     from audit.errors import RunInterrupted, RunStopped
     from audit.run import interrupt
-    from audit.run.run_summary import (
-        bag_entry,
-        run_summary,
-        write_run_summary,
-        write_stopped_summary,
-    )
-    from audit.run.runner import run_audit
 
-    cfg = build_config(args)
-    logs = find_logs(args)
-    if args.jobs < 1:
-        raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
-    ensure_out(args.out)
+    logs: list[Path] = list(args.logs)
+    cfg: AuditConfig | None = None
+    try:
+        # the heavy imports (pandas, pyDatalog, rosbags): a stop may land in them
+        from audit.run.run_summary import (
+            bag_entry,
+            run_summary,
+            write_run_summary,
+            write_stopped_summary,
+        )
+        from audit.run.runner import run_audit
+
+        cfg = build_config(args)
+        logs = find_logs(args)
+        if args.jobs < 1:
+            raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
+        ensure_out(args.out)
+    except KeyboardInterrupt:
+        stopped_before_the_first_log(args.out, logs, cfg)
+        raise
     progress = Progress(len(logs), args.quiet, args.out)
     try:
         outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
@@ -178,3 +195,18 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     return int(summary["exit_code"])
+
+
+def stopped_before_the_first_log(
+    out: Path, logs: list[Path], cfg: AuditConfig | None = None
+) -> None:
+    """A stop while the run is set up (the imports, the config, the search for logs) still
+    leaves run-summary.json, every log `not audited`, where --out can be written."""
+    from audit.run import interrupt
+    from audit.run.run_summary import write_stopped_summary
+    from reports.errors import ReportError
+
+    with contextlib.suppress(ConfigError, ReportError):
+        ensure_out(out)
+        reason, code = interrupt.describe(), interrupt.exit_code()
+        write_stopped_summary(out, logs, cfg or AuditConfig(), [], reason, code)
