@@ -56,10 +56,22 @@ def _read_weights(path: Path, expected_sha256: str) -> dict[str, torch.Tensor]:
     try:
         state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     except (RuntimeError, pickle.UnpicklingError, EOFError, ValueError) as err:
-        raise ModelError(f"{path}: not a loadable state dict ({err})") from err
+        raise ModelError(f"{path}: not a loadable state dict ({_load_reason(err)})") from err
     if not isinstance(state, dict):
         raise ModelError(f"{path}: expected a state dict, got {type(state).__name__}")
     return state
+
+
+def _load_reason(err: BaseException) -> str:
+    """torch.load's reason in one line: its weights-only refusal is a page of advice around
+    one clause (`WeightsUnpickler error: Unsupported operand 149`)."""
+    text = str(err)
+    marker = "WeightsUnpickler error:"
+    if marker in text:
+        reason = text.split(marker, 1)[1].split("Check the documentation", 1)[0]
+        return "refused by the weights-only loader: " + " ".join(reason.split())
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    return lines[0] if lines else type(err).__name__
 
 
 def load_model(name: str, weights_dir: Path | None = None) -> Model:

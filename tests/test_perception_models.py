@@ -164,8 +164,11 @@ def test_a_pickled_object_is_refused(tmp_path: Path) -> None:
     data = json.loads(path.read_text())
     data["weights_sha256"] = hashlib.sha256(pt.read_bytes()).hexdigest()
     path.write_text(json.dumps(data))
-    with pytest.raises(ModelError, match=r"tl_evidential\.pt"):
+    with pytest.raises(ModelError, match=r"tl_evidential\.pt") as caught:
         load_model("tl_evidential", tmp_path)
+    # one line, the loader's reason without torch's page of advice
+    assert "\n" not in str(caught.value)
+    assert "refused by the weights-only loader: Unsupported" in str(caught.value)
 
 
 @pytest.mark.parametrize("name", list_models())
