@@ -61,7 +61,7 @@ def render_run_index(summary: Mapping[str, Any], out: Path) -> str:
             "reasoned on (below [report] min_reasoned_share), so few or no findings there do "
             "not mean their claims are right: "
             + ", ".join(
-                f"{_cell(b['input'])} ({b.get('frames_claimed_reasoned')} of "
+                f"{md_text(b['input'])} ({b.get('frames_claimed_reasoned')} of "
                 f"{b.get('frames_claimed')} claimed frames)"
                 for b in few
             )

@@ -136,7 +136,9 @@ def test_index_md_escapes_the_names_and_links_every_report(
     assert not _unescaped(outside, "<") and not _unescaped(outside, ">"), "raw HTML"
     rows = [ln for ln in text.split("\n") if ln.startswith("| ") and ("good" in ln or "bad" in ln)]
     assert len(rows) == 2
-    assert all(len(_unescaped(row, "|")) == 8 for row in rows)  # seven cells, none split
+    header = next(ln for ln in text.split("\n") if ln.startswith("| log"))
+    cells = len(_unescaped(header, "|"))
+    assert all(len(_unescaped(row, "|")) == cells for row in rows)  # as many cells, none split
 
 
 def test_the_terminal_and_the_reports_show_a_name_alike() -> None:
