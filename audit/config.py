@@ -113,6 +113,10 @@ class SignalConfig:
     # a stretch of the vacated lane shorter than this cannot hold an obstacle with the room
     # drivers leave around it (bodies count up to where their centre leaves the lane)
     swerve_min_gap_m: float = 4.0
+    # a vehicle that leaves a lane at most this long after it entered it (by a lane change or
+    # through a junction) was passing through it (crossing the lanes, returning to its own
+    # after an overtaking, choosing its lane after a junction): it avoided nothing there
+    lane_settle_s: float = 15.0
 
 
 @dataclass(frozen=True)

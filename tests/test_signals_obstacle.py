@@ -312,3 +312,59 @@ def test_the_swerve_frame_follows_the_road_not_the_members_noisy_headings() -> N
     )
     heading = _road_heading(members, active, SignalConfig())
     assert abs(heading) < np.deg2rad(0.5)
+
+
+@pytest.mark.parametrize("crossing", [True, False], ids=["crossing-the-lanes", "from-the-lane"])
+def test_cars_crossing_the_lanes_do_not_vacate_the_lane_between(crossing: bool) -> None:
+    # two cars leave the middle lane to the right at x = 190 (seed 4002 of the robustness
+    # matrix: keeping right). Crossing: they had come into it from the left lane 54 m before, so
+    # they only passed through it; else they drove in it from the start and left it
+    cars = []
+    for i, tid in enumerate((20, 21)):
+        t0 = 40 * i
+        y0 = 2.0 * LANE_W_M if crossing else LANE_W_M
+        x, y = lane_change(N - t0, 0.0, 12.0, at_x_m=100.0, y0_m=y0, shift_m=-LANE_W_M)
+        if not crossing:
+            y = np.full(N - t0, LANE_W_M)
+        _, second = lane_change(N - t0, 0.0, 12.0, at_x_m=190.0, y0_m=0.0, shift_m=-LANE_W_M)
+        cars.append(track(tid, x, y + second, first_frame=t0))
+    scene = Scene(
+        profile_x(N, 60.0, 12.0),
+        np.full(N, 2.0 * LANE_W_M),
+        objects=cars,
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    facts, swerves = _audit(scene)
+    middle = swerves[(swerves["band_lat_m"] - LANE_W_M).abs() < 1.0]
+    assert len(middle) == 1
+    cid = int(middle["cluster_id"].iloc[0])
+    assert (cid, 0 if crossing else 2) in facts["swerve_same_lane"]
+    if crossing:
+        assert reason(facts, [load_pack("obstacle")]).violations() == []
+
+
+@pytest.mark.parametrize("through_junction", [True, False], ids=["after-a-junction", "mid-block"])
+def test_cars_choosing_their_lane_after_a_junction_vacate_nothing(through_junction: bool) -> None:
+    # two cars drive east in the left lane (y = 3.2) and move right at x = 140, 30 m past the
+    # junction (x 90-110) they have just come straight through; mid-block, the same drive
+    # starts past the junction, and they have been in that lane as long as they were seen
+    cars = []
+    x0 = 40.0 if through_junction else 120.0
+    for i, tid in enumerate((20, 21)):
+        t0 = 40 * i
+        x, y = lane_change(N - t0, x0, 12.0, 140.0 + 12.0 * i, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+        cars.append(track(tid, x, y, first_frame=t0))
+    scene = Scene(
+        profile_x(N, 20.0, 12.0),
+        np.full(N, LANE_W_M),
+        objects=cars,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    facts, swerves = _audit(scene)
+    rights = swerves[swerves["behaviour"] == "change_lane_right"]
+    assert len(rights) == 1
+    cid = int(rights["cluster_id"].iloc[0])
+    assert (cid, 0 if through_junction else 2) in facts["swerve_same_lane"]

@@ -17,7 +17,10 @@ would tilt the lane), lateral positive to the left.
 
 - The vacated band is the lateral position its members held before their change (the median of
   their pre-change laterals) +- `lane_half_width_m`; `swerve_same_lane` counts the members that
-  came from it.
+  came from it, but not those that had entered it at most `lane_settle_s` before (their
+  previous lane change, or their way through a junction, ended that recently): drivers crossing
+  the lanes, returning to their own after an overtaking, or choosing their lane after a
+  junction pass through a lane they do not avoid.
 - The band's driven coverage: the road swept by the bodies (their own length) of the vehicles
   that move in the band (at least `go_speed_mps`, heading within `lead_max_heading_deg`) from
   `swerve_persist_s` before the swerve's first frame to as long past its last event: an
@@ -64,6 +67,12 @@ from datalog.vocab import Behaviour
 
 Row = tuple[int | str, ...]
 LANE_CHANGES = (Behaviour.CHANGE_LANE_LEFT.value, Behaviour.CHANGE_LANE_RIGHT.value)
+# a vehicle's way through a junction (with a junction id), after which it chooses its lane
+JUNCTION_PASSAGES = (
+    Behaviour.TURN_LEFT.value,
+    Behaviour.TURN_RIGHT.value,
+    Behaviour.STRAIGHT.value,
+)
 
 # Columns of the swerve table (one row per swerve, keyed by cluster_id like the clusters it
 # joins); the first ones are the clusters' own (CLUSTER_COLUMNS but junction_id), the along /
@@ -198,6 +207,7 @@ def swerve_table(
             for m in _swerve_groups(candidates, sc)
         ]
 
+    changes = changes.assign(settling=_settling(changes, events, sc))
     # a swerve's members come back into the lane past the obstacle: those returns are no
     # swerve of their own (leaving the lane they had swerved into), so they are found first
     rows = swerves_of(changes)
@@ -213,6 +223,30 @@ def swerve_table(
     return pd.DataFrame(rows, columns=list(SWERVE_COLUMNS)).astype(
         {c: _dtype(c) for c in SWERVE_COLUMNS}
     )
+
+
+def _settling(changes: pd.DataFrame, events: pd.DataFrame, sc: SignalConfig) -> np.ndarray:
+    """Lane changes out of a lane the vehicle had entered at most `lane_settle_s` before: its
+    previous manoeuvre (a lane change, or its way through a junction) ended that recently. It
+    was passing through that lane (crossing the lanes towards a turn, or back to its own after
+    an overtaking) or choosing its lane after the junction, not driving in it: leaving it, it
+    avoided nothing there."""
+    moves = events[events["behaviour"].isin((*LANE_CHANGES, *JUNCTION_PASSAGES))]
+    moves = moves[moves["behaviour"].isin(LANE_CHANGES) | (moves["junction_id"] != NO_JUNCTION)]
+    ends: dict[int, np.ndarray] = {
+        int(t): np.sort(g["end_ns"].to_numpy(np.int64)) for t, g in moves.groupby("track_id")
+    }
+    window = round(sc.lane_settle_s * 1e9)
+    out = np.zeros(len(changes), dtype=bool)
+    tracks = changes["track_id"].to_numpy(np.int64)
+    starts = changes["start_ns"].to_numpy(np.int64)
+    for i, (t, start) in enumerate(zip(tracks.tolist(), starts.tolist())):
+        before = ends.get(t)
+        if before is None:
+            continue
+        k = int(np.searchsorted(before, start, side="right")) - 1  # the last one ended by then
+        out[i] = k >= 0 and start - int(before[k]) <= window
+    return out
 
 
 def _returns(changes: pd.DataFrame, swerves: list[dict[str, Any]]) -> np.ndarray:
@@ -284,7 +318,10 @@ def _swerve_row(
     start_along, pre_lat = _local(sx, sy, heading)
     end_along, _ = _local(members["end_x_m"], members["end_y_m"], heading)
     band = float(np.median(pre_lat))
+    # members that had only just entered the band (passing through, or choosing their lane
+    # after a junction) did not avoid anything in it
     in_band = np.abs(pre_lat - band) <= sc.lane_half_width_m
+    in_band &= ~members["settling"].to_numpy(bool)
     same_lane = len(np.unique(members["track_id"].to_numpy(np.int64)[in_band]))
     box_lo, box_hi = float(start_along.min()), float(start_along.max())
     reach = box_hi + sc.region_max_m
