@@ -91,12 +91,16 @@ class BagSpec:
     light_claims: Mapping[str, Sequence[tuple[bool, int, int] | None]] = field(default_factory=dict)
     lights: tuple[LightSpec, ...] = ()
     junctions: tuple[JunctionSpec, ...] | None = None  # None: no junction topic
-    camera: str | None = None  # "jpeg" (CompressedImage) or "bgr8"/"rgb8"/"bgra8" (Image)
+    camera: str | None = None  # "jpeg"/"png" (CompressedImage) or "bgr8"/"rgb8"/"bgra8" (Image)
     image_size: tuple[int, int] = (32, 24)  # width, height
+    image_declared: tuple[int, int] | None = None  # a raw Image's width, height (None: as drawn)
+    image_data: Callable[[int], bytes] | None = None  # frame -> compressed payload (None: JPEG)
     status: Mapping[int, Mapping[int, int]] = field(default_factory=dict)  # frame -> {id: st}
     objects_offset_ns: int = 0  # shift of the object stamps against the odometry clock
     objects_every: int = 1  # write objects every n-th frame
     topics: Mapping[Role, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
+    # the stamp of frame i (None: START_NS + i * FRAME_PERIOD_NS); hostile clocks jump or repeat
+    stamp_ns: Callable[[int], int] | None = None
 
 
 def build(store: Typestore, typename: str, **values: Any) -> Any:
@@ -228,7 +232,7 @@ def _messages(store: Typestore, spec: BagSpec) -> list[tuple[str, str, int, Any]
     if spec.junctions is not None:
         out.append((topics[Role.JUNCTIONS], *_junctions(store, spec.junctions, first)))
     for i in range(spec.frames):
-        ns = START_NS + i * FRAME_PERIOD_NS
+        ns = START_NS + i * FRAME_PERIOD_NS if spec.stamp_ns is None else spec.stamp_ns(i)
         x, y, yaw, speed = spec.ego_path(i)
         out.append(
             (

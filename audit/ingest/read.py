@@ -355,6 +355,12 @@ def _ego_table(acc: dec.OdometryAcc, warnings: list[str], where: str = "") -> pd
     """The ego's frames; `where` (the log and topic) names them in a warning."""
     cols = acc.columns()
     ok = _finite_rows(cols)
+    if len(ok) and not ok.any():
+        # no frame can be placed: nothing is left to audit (every signal is built on the ego)
+        raise IngestError(
+            f"{where}: all {len(ok)} messages have a non-finite pose or speed (damaged data); "
+            "no frame to audit"
+        )
     if not ok.all():
         cols = {k: v[ok] for k, v in cols.items()}
         warnings.append(

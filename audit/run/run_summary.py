@@ -60,7 +60,17 @@ def bag_entry(outcome: Any, cfg: AuditConfig, out: Path) -> dict[str, Any]:
     """One log's line in run-summary.json."""
     result = outcome.result
     if result is None:
-        return {"input": str(outcome.path), "status": "failed", "error": outcome.error}
+        entry = {
+            "input": str(outcome.path),
+            "status": "failed",
+            "error": outcome.error,
+            # IngestError, ReportError: the log or its output; any other type: a bug or a
+            # limit met, with its traceback in the log's folder for the bug report
+            "error_type": outcome.error_type,
+        }
+        if outcome.traceback is not None:
+            entry["traceback"] = str(outcome.traceback)
+        return entry
     return {
         "input": str(outcome.path),
         "status": "ok",

@@ -10,13 +10,16 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import os
+import traceback
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from audit.atomic import write_text_atomic
 from audit.config import AuditConfig
 from audit.errors import IngestError, RunInterrupted, RunStopped, one_line_errors
+from audit.ingest.container import brief
 from audit.run import pipeline
 from audit.run.pipeline import AuditResult, Progress, write_options
 from reports import write_reports
@@ -27,8 +30,46 @@ from reports.errors import ReportError
 class BagOutcome:
     path: Path
     result: AuditResult | None
-    error: str = ""
+    error: str = ""  # one line naming the log: why it failed (result None)
     written: tuple[Path, ...] = ()
+    error_type: str = ""  # the exception's type: IngestError, ReportError, or a bug's own
+    traceback: Path | None = None  # an unexpected exception's traceback, for the bug report
+
+    @classmethod
+    def failed(cls, path: Path, err: BaseException, out: Path, name: str) -> BagOutcome:
+        """`err` as this log's failure. The project's own errors are already one line; any
+        other exception is a bug or a limit met (MemoryError): one line naming the log and
+        the exception, and its traceback in `<out>/<name>/traceback.txt`, never on the
+        terminal."""
+        kind = type(err).__name__
+        if isinstance(err, IngestError | ReportError):
+            return cls(path, None, error=str(err), error_type=kind)
+        saved = save_traceback(err, out / name)
+        where = f"traceback in {saved}" if isinstance(saved, Path) else saved
+        line = f"{path}: cannot audit the log: {brief(err)} (unexpected; {where})"
+        return cls(
+            path,
+            None,
+            error=line,
+            error_type=kind,
+            traceback=saved if isinstance(saved, Path) else None,
+        )
+
+
+TRACEBACK_FILE = "traceback.txt"
+
+
+def save_traceback(err: BaseException, folder: Path) -> Path | str:
+    """Write `err`'s traceback to `folder/traceback.txt` (atomically; beside a previous run's
+    reports, which stay as they were); the path, or why it could not be written."""
+    text = "".join(traceback.format_exception(err))
+    path = folder / TRACEBACK_FILE
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(path, text)
+    except OSError as os_err:
+        return f"traceback not written: {path}: {os_err.strerror or os_err}"
+    return path
 
 
 def output_names(paths: Sequence[Path]) -> list[str]:
@@ -63,9 +104,10 @@ def run_audit(
 ) -> list[BagOutcome]:
     """Audit every log and write its reports; the outcomes come back in the order of `paths`.
 
-    A log that cannot be read or reported costs that log (its outcome carries the one-line
-    error). A config, rule-pack or model error is the same for every log: it stops the run as
-    `RunStopped`, which carries the outcomes of the logs finished before it.
+    Whatever goes wrong inside one log's audit costs that log (its outcome carries the
+    one-line error; `BagOutcome.failed`) and the run goes on. A config, rule-pack or model
+    error is the same for every log: it stops the run as `RunStopped`, which carries the
+    outcomes of the logs finished before it.
 
     `jobs` > 1 audits that many logs at once, each in its own process (`audit_and_write`, the
     unit a distributed runner would map over the logs); stages are not reported then, only
@@ -105,9 +147,10 @@ def audit_and_write(
     *,
     torch_threads: int | None = None,
 ) -> BagOutcome:
-    """One log: audit it and write its report folder. An unreadable log or an unwritable
-    report is its outcome's error; a config, rule-pack or model error is raised.
-    `torch_threads` caps the model's CPU threads (a worker among several on one machine)."""
+    """One log: audit it and write its report folder. Whatever goes wrong inside one log's
+    audit (an unreadable log, an unwritable report, a bug, a MemoryError) is that log's
+    outcome (`BagOutcome.failed`); a config, rule-pack or model error, the same for every
+    log, is raised. `torch_threads` caps the model's CPU threads (a worker among several)."""
     if torch_threads is not None and cfg.perception.enabled:
         from perception import set_threads
 
@@ -116,8 +159,10 @@ def audit_and_write(
         # looked up on the module: a test replaces it there
         result = pipeline.audit_bag(path, cfg, progress, bag_name=name)
         written = write_reports(out, result.report, options=write_options(cfg))
-    except (IngestError, ReportError) as err:
-        return BagOutcome(path, None, error=str(err))
+    except Exception as err:
+        if isinstance(err, one_line_errors()) and not isinstance(err, IngestError | ReportError):
+            raise
+        return BagOutcome.failed(path, err, out, name)
     return BagOutcome(path, result, written=tuple(written))
 
 
@@ -170,6 +215,14 @@ def _run_parallel(
                     if future.cancelled():
                         continue
                     err = future.exception()
+                    if err is not None and not isinstance(err, one_line_errors()):
+                        # the worker itself failed (killed, out of memory, a result that
+                        # cannot be sent back): that costs its log, as inside the worker
+                        done[i] = BagOutcome.failed(paths[i], err, out, names[i])
+                        if progress is not None:
+                            progress.start(paths[i])
+                            progress.finish(done[i])
+                        continue
                     if err is not None:
                         if stop is None:  # the first stops the run: start no other log
                             stop = err
@@ -186,8 +239,6 @@ def _run_parallel(
                     collect(future, i)
             raise RunInterrupted([done[k] for k in sorted(done)]) from err
     if stop is not None:
-        if not isinstance(stop, one_line_errors()):
-            raise stop
         raise RunStopped(str(stop), [done[k] for k in sorted(done)]) from stop
     return [done[i] for i in range(len(paths))]
 

@@ -1,0 +1,132 @@
+"""Running `audit` on hostile input as a user would: a subprocess under a 2 GB address-space
+limit and a 60 s timeout, its stderr, exit code, run-summary.json and peak memory.
+
+A case passes when the run ends in time with one line (or a partial audit with its warning),
+no traceback, the run summary written and the run's other logs audited.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import textwrap
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bagfactory import BagSpec, ObjectSpec, write_bag
+
+ADDRESS_SPACE_BYTES = 2 << 30  # 2 GB: torch, pandas and a small log fit well inside it
+TIMEOUT_S = 60.0
+ROOT = Path(__file__).resolve().parents[1]
+
+# the CLI, reporting its own peak RSS (and its --jobs workers') on the last stderr line
+_RUNNER = textwrap.dedent(
+    """
+    import resource, sys
+    from audit.cli import main
+    try:
+        code = main(sys.argv[1:])
+    finally:
+        peak = max(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                   resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)
+        print(f"peak_rss_kb={peak}", file=sys.stderr)
+    sys.exit(code)
+    """
+)
+
+
+@dataclass(frozen=True)
+class Run:
+    code: int
+    stderr: str
+    seconds: float
+    peak_rss_mb: float
+    out: Path
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        data: dict[str, Any] = json.loads((self.out / "run-summary.json").read_text())
+        return data
+
+    def entry(self, log: Path) -> dict[str, Any]:
+        entries = [b for b in self.summary["bags"] if b["input"] == str(log)]
+        assert len(entries) == 1, self.summary
+        return entries[0]
+
+    def error_lines(self) -> list[str]:
+        return [ln for ln in self.stderr.splitlines() if ln.startswith("audit: error:")]
+
+
+def _limits() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE_BYTES, ADDRESS_SPACE_BYTES))
+
+
+def run_cli(args: list[str], out: Path, *, hook: Path | None = None) -> Run:
+    """`audit ARGS --out OUT --quiet` in a subprocess under the limits. `hook`: a folder put on
+    PYTHONPATH (a sitecustomize.py there runs in the CLI and in every --jobs worker)."""
+    env = dict(os.environ)
+    if hook is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(hook), env.get("PYTHONPATH", "")])
+    t0 = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-c", _RUNNER, *args, "--out", str(out), "--quiet"],
+        capture_output=True,
+        text=True,
+        timeout=TIMEOUT_S,
+        preexec_fn=_limits,
+        cwd=ROOT,
+        env=env,
+        check=False,
+    )
+    seconds = time.perf_counter() - t0
+    peak = [ln for ln in proc.stderr.splitlines() if ln.startswith("peak_rss_kb=")]
+    rss = int(peak[-1].split("=")[1]) / 1024 if peak else float("nan")
+    return Run(proc.returncode, proc.stderr, seconds, rss, out)
+
+
+def assert_clean(run: Run) -> None:
+    """No traceback on the terminal, the run summary written, within the limits."""
+    assert "Traceback" not in run.stderr, run.stderr
+    assert (run.out / "run-summary.json").is_file(), run.stderr
+    assert run.seconds < TIMEOUT_S
+
+
+def assert_failed_alone(run: Run, bad: Path, good: Path, error_type: str) -> dict[str, Any]:
+    """`bad` failed with one line naming it, `good` was audited, exit 2."""
+    assert_clean(run)
+    assert run.code == 2, run.stderr
+    lines = run.error_lines()
+    assert len(lines) == 1 and str(bad) in lines[0], run.stderr
+    entry = run.entry(bad)
+    assert entry["status"] == "failed" and entry["error_type"] == error_type, entry
+    assert run.entry(good)["status"] == "ok"
+    assert (run.out / good.stem / "report.md").is_file()
+    return entry
+
+
+def assert_partial(run: Run, bad: Path, good: Path, warning: str) -> dict[str, Any]:
+    """`bad` was audited with a warning containing `warning`; `good` too; no error line."""
+    assert_clean(run)
+    assert run.code in (0, 1), run.stderr
+    assert not run.error_lines(), run.stderr
+    entry = run.entry(bad)
+    assert entry["status"] == "ok", entry
+    assert any(warning in w for w in entry["warnings"]), entry["warnings"]
+    assert run.entry(good)["status"] == "ok"
+    return entry
+
+
+OBJECTS = (
+    ObjectSpec(1, x0_m=20.0, vx_mps=5.0),
+    ObjectSpec(2, x0_m=40.0, y0_m=-3.5, vx_mps=5.0),
+)
+
+
+def good_log(folder: Path, **spec: Any) -> Path:
+    """A plain log that every hostile run also audits (it must come out whole)."""
+    return write_bag(folder / "good.bag", BagSpec(frames=30, objects=OBJECTS, **spec))
