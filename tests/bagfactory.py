@@ -356,16 +356,20 @@ def _camera(store: Typestore, spec: BagSpec, ns: int, i: int) -> tuple[str, str,
 
     width, height = spec.image_size
     bgr = frame_image(width, height, i)
-    if spec.camera == "jpeg":
-        ok, buf = cv2.imencode(".jpg", bgr)
-        assert ok
+    if spec.camera in ("jpeg", "png"):
+        if spec.image_data is not None:
+            data = spec.image_data(i)
+        else:
+            ok, buf = cv2.imencode(f".{spec.camera.replace('jpeg', 'jpg')}", bgr)
+            assert ok
+            data = buf.tobytes()
         msgtype = "sensor_msgs/msg/CompressedImage"
         msg = build(
             store,
             msgtype,
             header=_header(store, ns, "cam"),
-            format="jpeg",
-            data=np.frombuffer(buf.tobytes(), dtype=np.uint8),
+            format=spec.camera,
+            data=np.frombuffer(data, dtype=np.uint8),
         )
         return spec.topics[Role.CAMERA_COMPRESSED], msgtype, ns, msg
     enc = spec.camera or "bgr8"
@@ -381,8 +385,8 @@ def _camera(store: Typestore, spec: BagSpec, ns: int, i: int) -> tuple[str, str,
         store,
         msgtype,
         header=_header(store, ns, "cam"),
-        height=height,
-        width=width,
+        height=height if spec.image_declared is None else spec.image_declared[1],
+        width=width if spec.image_declared is None else spec.image_declared[0],
         encoding=enc,
         step=pix.shape[1] * pix.shape[2],
         data=np.frombuffer(pix.tobytes(), dtype=np.uint8),

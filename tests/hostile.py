@@ -10,10 +10,12 @@ from __future__ import annotations
 import json
 import os
 import resource
+import struct
 import subprocess
 import sys
 import textwrap
 import time
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -130,3 +132,18 @@ OBJECTS = (
 def good_log(folder: Path, **spec: Any) -> Path:
     """A plain log that every hostile run also audits (it must come out whole)."""
     return write_bag(folder / "good.bag", BagSpec(frames=30, objects=OBJECTS, **spec))
+
+
+def png_bomb(width: int = 20000, height: int = 20000) -> bytes:
+    """A valid grayscale PNG of width x height black pixels: under 0.5 MB on disk, 1.2 GB as a
+    decoded BGR picture."""
+    comp = zlib.compressobj(9)
+    row = b"\x00" * (width + 1)  # the filter byte, then the pixels
+    idat = b"".join(comp.compress(row) for _ in range(height)) + comp.flush()
+
+    def chunk(kind: bytes, body: bytes) -> bytes:
+        crc = struct.pack(">I", zlib.crc32(kind + body))
+        return struct.pack(">I", len(body)) + kind + body + crc
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")

@@ -8,8 +8,8 @@ import math
 from pathlib import Path
 
 import pytest
-from bagfactory import BagSpec, write_bag
-from hostile import OBJECTS, assert_failed_alone, good_log, run_cli
+from bagfactory import BagSpec, frame_image, write_bag
+from hostile import OBJECTS, assert_failed_alone, assert_partial, good_log, png_bomb, run_cli
 
 
 def test_a_log_whose_every_ego_pose_is_nan_fails_with_one_line(tmp_path: Path) -> None:
@@ -22,6 +22,48 @@ def test_a_log_whose_every_ego_pose_is_nan_fails_with_one_line(tmp_path: Path) -
     entry = assert_failed_alone(run, bad, good, "IngestError")
     assert "non-finite pose" in entry["error"] and "ego_odometry" in entry["error"]
     assert "traceback" not in entry  # the log's fault, not a bug: nothing for a bug report
+
+
+# raw images whose declared size is none, or one that would allocate 768 GiB per batch
+RAW_SIZES = {"0x0": (0, 0), "width_0": (0, 24), "65536x65536": (65536, 65536)}
+
+
+def test_raw_images_of_a_hostile_size_cost_the_camera_not_the_run(tmp_path: Path) -> None:
+    bad = [
+        write_bag(
+            tmp_path / f"raw_{name}.bag",
+            BagSpec(frames=10, objects=OBJECTS, camera="bgr8", image_declared=size),
+        )
+        for name, size in RAW_SIZES.items()
+    ]
+    good = good_log(tmp_path, camera="bgr8")
+    run = run_cli([*map(str, bad), str(good), "--perception"], tmp_path / "out")
+    for log in bad:
+        assert_partial(run, log, good, "refused by their size")
+        assert run.entry(log)["claim_sources"] == []  # no camera left: nothing to audit, said so
+    assert run.entry(good)["claim_sources"] == ["offline/traffic_light"]
+
+
+def test_a_png_bomb_as_the_first_image_is_refused_by_its_header(tmp_path: Path) -> None:
+    import cv2
+
+    bomb = png_bomb()
+    assert len(bomb) < 1_500_000
+
+    def payload(i: int) -> bytes:  # frame 0 is the bomb, every other one a 32 x 24 PNG
+        if i == 0:
+            return bomb
+        ok, buf = cv2.imencode(".png", frame_image(32, 24, i))
+        assert ok
+        return bytes(buf.tobytes())
+
+    spec = BagSpec(frames=10, objects=OBJECTS, camera="png", image_data=payload)
+    bad = write_bag(tmp_path / "png_bomb.bag", spec)
+    good = good_log(tmp_path, camera="png")
+    run = run_cli([str(bad), str(good), "--perception"], tmp_path / "out")
+    assert_partial(run, bad, good, "20000x20000")
+    assert run.entry(bad)["claim_sources"] == ["offline/traffic_light"]  # the other 9 frames
+    assert run.peak_rss_mb < 1000
 
 
 # A bug inside one log's audit (here: the signal layer raising for the log named "buggy"),
@@ -65,3 +107,20 @@ def test_an_unexpected_exception_fails_its_log_alone(tmp_path: Path, jobs: int) 
     text = traceback.read_text(encoding="utf-8")
     assert text.startswith("Traceback") and "_buggy" in text
     assert run.summary["exit_code"] == 2 and run.summary["failed"] == 1
+
+
+def test_image_headers_give_the_size_without_decoding() -> None:
+    import cv2
+
+    from audit.ingest.image_header import header_size, image_size_error
+
+    for ext in (".png", ".jpg"):
+        ok, buf = cv2.imencode(ext, frame_image(40, 30, 1))
+        assert ok and header_size(buf.tobytes()) == (40, 30)
+    ok, buf = cv2.imencode(".jpg", frame_image(40, 30, 1))
+    jpeg = bytearray(buf.tobytes())
+    sof = next(i for i in range(2, len(jpeg) - 1) if jpeg[i] == 0xFF and jpeg[i + 1] == 0xC0)
+    jpeg[sof + 5 : sof + 9] = (65500).to_bytes(2, "big") * 2  # a header claiming 65500 x 65500
+    assert header_size(bytes(jpeg)) == (65500, 65500)
+    assert "over the limit" in image_size_error(65500, 65500)
+    assert header_size(b"GIF89a") == (0, 0) and header_size(png_bomb(8, 8)[:20]) == (0, 0)

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from audit.ingest.image_header import header_size, image_size_error
 from datalog.vocab import LightState
 
 BOX = 1  # shape_msgs/SolidPrimitive.BOX
@@ -259,11 +260,18 @@ class ImageAcc:
     width: int = 0
     height: int = 0
     skipped: int = 0  # messages of another encoding or size than the first
+    refused: int = 0  # images without pixels or over the size limits (image_header)
+    refused_why: str = ""  # the first refused image's size, said in the log's warnings
 
     def add(self, msg: Any, receive_ns: int) -> None:
+        data = bytes(msg.data)
         if self.compressed:
             enc = "png" if "png" in str(msg.format).lower() else "jpeg"
-            size = (0, 0)
+            size = (0, 0)  # a compressed image's size is its first decoded one's
+            declared = header_size(data)
+            # only a PNG or JPEG whose header is read reaches the decoder (which takes any
+            # format it knows by its content, with sizes no one checked)
+            refused = image_size_error(*declared) if declared != (0, 0) else "no PNG or JPEG header"
         else:
             enc = str(msg.encoding).lower()
             if enc not in RAW_ENCODINGS:
@@ -271,13 +279,18 @@ class ImageAcc:
                     f"image encoding {enc!r} not supported ({', '.join(RAW_ENCODINGS)})"
                 )
             size = (int(msg.width), int(msg.height))
+            refused = image_size_error(*size)
+        if refused:  # refused by its size, before anything is allocated or decoded for it
+            self.refused += 1
+            self.refused_why = self.refused_why or refused
+            return
         if not self.payloads:
             self.encoding = enc
             self.width, self.height = size
         elif enc != self.encoding or (not self.compressed and size != (self.width, self.height)):
             self.skipped += 1
             return
-        self.payloads.append(bytes(msg.data))
+        self.payloads.append(data)
         self.stamps.append(stamp_ns(msg, receive_ns))
 
     def __len__(self) -> int:

@@ -1,4 +1,8 @@
-"""Camera payloads to BGR arrays, decoded lazily in batches (see CameraFrames.iter_batches)."""
+"""Camera payloads to BGR arrays, decoded lazily in batches (see CameraFrames.iter_batches).
+
+Sizes are checked first (`audit.ingest.image_header`): no array is allocated, and no payload
+handed to the decoder, for an image over the limits.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +12,14 @@ import cv2
 import numpy as np
 
 from audit.errors import IngestError
+from audit.ingest.image_header import header_size, image_size_error
 
 
 def decode_images(payloads: Sequence[bytes], encoding: str, width: int, height: int) -> np.ndarray:
     """uint8 BGR images of shape (n, height, width, 3); compressed ones resized to fit."""
+    refused = image_size_error(width, height)
+    if refused:
+        raise IngestError(f"camera images: {refused}")
     out = np.zeros((len(payloads), height, width, 3), dtype=np.uint8)
     for i, data in enumerate(payloads):
         out[i] = _decode_one(data, encoding, width, height, i)
@@ -21,6 +29,9 @@ def decode_images(payloads: Sequence[bytes], encoding: str, width: int, height: 
 def _decode_one(data: bytes, encoding: str, width: int, height: int, i: int) -> np.ndarray:
     buf = np.frombuffer(data, dtype=np.uint8)
     if encoding in ("jpeg", "png"):
+        refused = image_size_error(*header_size(data))
+        if refused:  # a picture the header says is huge is never handed to the decoder
+            raise IngestError(f"camera image {i}: {encoding} header: {refused}")
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise IngestError(f"camera image {i}: {encoding} payload cannot be decoded")
@@ -45,7 +56,11 @@ def _decode_one(data: bytes, encoding: str, width: int, height: int, i: int) -> 
 
 
 def image_size(data: bytes) -> tuple[int, int]:
-    """(width, height) of a compressed image, (0, 0) when it cannot be decoded."""
+    """(width, height) of a compressed image, (0, 0) when it cannot be decoded. The size comes
+    from the header; the picture is decoded only when that size is within the limits."""
+    width, height = header_size(data)
+    if image_size_error(width, height):
+        return width, height
     img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
     if img is None:
         return 0, 0

@@ -489,6 +489,9 @@ def _camera(
     chosen: CameraFrames | None = None
     for role in (Role.CAMERA_COMPRESSED, Role.CAMERA):
         r = reads[role]
+        refused = r.acc.refused if isinstance(r.acc, dec.ImageAcc) else 0
+        if refused and not r.messages and not r.error:
+            r.error = f"all {refused} images refused by their size ({r.acc.refused_why})"
         if not r.usable or chosen is not None:
             cov[role] = _coverage(r, 0, 0)
             continue
@@ -500,6 +503,11 @@ def _camera(
             warnings.append(
                 f"camera topic '{r.topic}': "
                 f"{acc.skipped} images of another encoding or size skipped"
+            )
+        if acc.refused:
+            warnings.append(
+                f"camera topic '{r.topic}': {acc.refused} images refused by their size, "
+                f"before decoding (the first: {acc.refused_why})"
             )
         width, height = acc.width, acc.height
         if acc.compressed:

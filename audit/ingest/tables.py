@@ -151,8 +151,10 @@ class CameraFrames:
 
     def iter_batches(self, batch: int = 64) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         """Yield (frames, images) with images uint8 BGR of shape (n, h, w, 3)."""
+        from audit.ingest.image_header import batch_size
         from audit.ingest.images import decode_images  # local: keeps cv2 off the import path
 
+        batch = batch_size(batch, self.width, self.height)  # a batch's memory is bounded
         for start in range(0, len(self.payloads), batch):
             stop = start + batch
             yield (
