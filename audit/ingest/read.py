@@ -368,6 +368,7 @@ def _ego_table(acc: dec.OdometryAcc, warnings: list[str], where: str = "") -> pd
             "(damaged data)"
         )
     stamps = cols["stamp_ns"]
+    warnings.extend(_clock_warnings(np.asarray(stamps, dtype=np.int64), where))
     if len(stamps) > 1 and np.any(np.diff(stamps) < 0):
         # frames must follow time for alignment; bag order is kept where stamps agree
         order = np.argsort(stamps, kind="stable")
@@ -375,6 +376,38 @@ def _ego_table(acc: dec.OdometryAcc, warnings: list[str], where: str = "") -> pd
         warnings.append("ego odometry stamps are out of order; frames sorted by header stamp")
     df = pd.DataFrame({"frame": np.arange(len(stamps), dtype=np.int64), **cols})
     return df.astype(EGO_COLUMNS)[list(EGO_COLUMNS)]
+
+
+CLOCK_JUMP_S = 60.0  # a step of the ego clock longer than this is a jump, not a frame
+
+
+def _clock_warnings(stamps_ns: np.ndarray, where: str) -> list[str]:
+    """What is odd about the ego clock: every stamp equal, stamps repeated (each message
+    written twice), steps of more than CLOCK_JUMP_S (a clock reset, a damaged stamp). The log
+    is still audited: frames follow the messages, and durations come from the median step."""
+    if len(stamps_ns) < 2:
+        return []
+    if stamps_ns.min() == stamps_ns.max():
+        return [
+            f"{where}: all {len(stamps_ns)} stamps are equal: the clock shows no time passing, "
+            "so durations assume 0.1 s a frame"
+        ]
+    out = []
+    step = np.diff(np.sort(stamps_ns))
+    repeated = int((step == 0).sum())
+    if repeated:
+        out.append(
+            f"{where}: {repeated} of {len(stamps_ns)} messages repeat an earlier stamp "
+            "(messages recorded twice?); each is a frame of its own"
+        )
+    jumps = np.flatnonzero(step > CLOCK_JUMP_S * 1e9)
+    if len(jumps):
+        out.append(
+            f"{where}: the clock jumps {len(jumps)} time(s) by more than {CLOCK_JUMP_S:g} s "
+            f"(the largest {step[jumps].max() / 1e9:.3g} s, after frame {int(jumps[0])}): a "
+            "clock reset or damaged stamps; time spans across a jump mean nothing"
+        )
+    return out
 
 
 def _static(r: _Read, cov: dict[Role, RoleCoverage], n_frames: int) -> bool:

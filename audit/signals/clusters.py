@@ -9,7 +9,9 @@ its first member's start to its last member's end.
 The eps-neighbourhoods are computed once per behaviour (a k-d tree) and handed to DBSCAN as a
 sparse precomputed distance matrix: the windows' slices of it are laid on the diagonal of one
 block matrix, so one DBSCAN call clusters every window exactly as if alone. Windows with too
-few events that have a neighbour, or with the same events as an earlier window, are skipped.
+few events that have a neighbour, or with the same events as an earlier window, are skipped;
+only the windows where the events change are visited at all (`_window_starts`), so time and
+memory follow the events, not the time span of the log.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def _clusters_of_behaviour(events: pd.DataFrame, cfg: ClusterConfig) -> list[np.
     window_ns = int(cfg.window_s * 1e9)
     graph = _neighbour_graph(xy, start_ns, cfg.eps_m, window_ns)
     step_ns = max(1, int(cfg.step_s * 1e9))
-    window_starts = np.arange(start_ns[0] - window_ns + step_ns, start_ns[-1] + 1, step_ns)
+    window_starts = _window_starts(start_ns, window_ns, step_ns)
     lo = np.searchsorted(start_ns, window_starts, side="left")
     hi = np.searchsorted(start_ns, window_starts + window_ns, side="left")
     may = np.r_[0, np.cumsum(np.diff(graph.indptr) > 0)]  # events with a neighbour, cumulated
@@ -125,6 +127,27 @@ def _clusters_of_behaviour(events: pd.DataFrame, cfg: ClusterConfig) -> list[np.
     in_cluster[event] = True
     index = events.index.to_numpy()
     return [index[(component == c) & in_cluster] for c in np.unique(component[in_cluster])]
+
+
+def _window_starts(start_ns: np.ndarray, window_ns: int, step_ns: int) -> np.ndarray:
+    """The starts of the sliding windows whose events differ, one per distinct set.
+
+    The windows start at s0 + k * step_ns (s0 = first event - window + step, k = 0, 1, ...)
+    up to the last event, and window s holds the events at s <= t < s + window_ns. What a
+    window holds changes only where s passes t - window_ns + 1 or t + 1 of some event, so
+    the first grid start past each such point stands for every window up to the next: at
+    most two per event, however long the time span (a clock that jumps by years enumerates
+    nothing in between). Same windows, in the same order, as the whole grid with repeats
+    dropped.
+    """
+    s0 = int(start_ns[0]) - window_ns + step_ns
+    change = np.unique(np.r_[start_ns - window_ns + 1, start_ns + 1, s0])
+    change = change[change >= s0]
+    first = s0 + -((s0 - change) // step_ns) * step_ns  # the first grid start >= each change
+    until = np.r_[change[1:], np.iinfo(np.int64).max]
+    keep = (first < until) & (first <= start_ns[-1])
+    starts: np.ndarray = first[keep]
+    return starts
 
 
 def _sorted_by_distance(graph: csr_matrix) -> csr_matrix:
