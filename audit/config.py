@@ -235,6 +235,40 @@ _AT_LEAST: dict[tuple[str, str], float] = {
 }
 _AT_LEAST_IN_SECTION = {"signals": 0.0}
 _INFINITE_OK = {("invoke", "static_threshold")}  # inf: never invoke, -inf: every frame
+# Upper bounds: a loop, a window or an array follows from most numbers (a look-ahead of
+# `lookahead_s` frames, `batch` images at once), so a huge value is an OverflowError or a
+# hang, never a setting. Generous: ten times or more the largest value anyone would mean.
+MAX_SECONDS = 3600.0  # any duration (`*_s`): an hour
+_AT_MOST: dict[tuple[str, str], float] = {
+    ("align", "tolerance_ms"): 60_000.0,
+    ("clusters", "window_s"): MAX_SECONDS,
+    ("clusters", "step_s"): MAX_SECONDS,
+    ("clusters", "eps_m"): 1000.0,
+    ("clusters", "min_samples"): 100_000,
+    ("invoke", "static_threshold"): math.inf,
+    ("invoke", "dynamic_fraction"): 1e6,
+    ("invoke", "spread_s"): MAX_SECONDS,
+    ("perception", "batch"): 4096,
+    ("report", "max_pictures"): 100_000,
+}
+# [signals] by unit (the suffix of the key's name): durations, distances, speeds, angles
+_AT_MOST_BY_SUFFIX = {
+    "_s": MAX_SECONDS,
+    "_m": 10_000.0,
+    "_mps": 100.0,
+    "_mps2": 100.0,
+    "_deg": 360.0,
+}
+MAX_FRAMES_PER_KB = 1_000_000
+MAX_WORKERS = 256
+
+
+def _at_most(section: str, key: str) -> float | None:
+    if (section, key) in _AT_MOST:
+        return _AT_MOST[(section, key)]
+    if section == "signals":
+        return next((v for k, v in _AT_MOST_BY_SUFFIX.items() if key.endswith(k)), None)
+    return None
 
 
 def parse_topic_overrides(items: list[str] | tuple[str, ...]) -> dict[Role, str]:
@@ -282,8 +316,8 @@ def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> 
             raise ConfigError(f"{where}.{key}: expected a finite number, got {value!r}")
         low = _AT_LEAST.get((section, key), _AT_LEAST_IN_SECTION.get(section))
         number = isinstance(value, int | float) and not isinstance(value, bool)
-        if low is not None and number and value < low:
-            raise ConfigError(f"{where}.{key}: must be at least {low}, got {value!r}")
+        if number:
+            _check_range(f"{where}.{key}", value, low, _at_most(section, key))
         bounds = _RANGES.get((section, key))
         if bounds and not bounds[0] <= value <= bounds[1]:
             raise ConfigError(f"{where}.{key}: {value!r} is not in [{bounds[0]}, {bounds[1]}]")
@@ -292,6 +326,16 @@ def _section(cls: type, values: Mapping[str, Any], where: str, section: str) -> 
             raise ConfigError(f"{where}.{key}: {value!r} is not one of {', '.join(choices)}")
         kwargs[key] = value
     return cls(**kwargs)
+
+
+def _check_range(name: str, value: float, low: float | None, high: float | None) -> None:
+    """One line naming the key and its allowed range when `value` is outside it."""
+    if (low is None or value >= low) and (high is None or value <= high):
+        return
+    allowed = f"; allowed: [{'-inf' if low is None else f'{low:g}'}, {high:g}]" if high else ""
+    if low is not None and value < low:
+        raise ConfigError(f"{name}: must be at least {low}, got {value!r}{allowed}")
+    raise ConfigError(f"{name}: {value!r} is too large{allowed}")
 
 
 def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> AuditConfig:
@@ -329,8 +373,11 @@ def config_from_mapping(data: Mapping[str, Any], where: str = "config") -> Audit
                 params[pack] = dict(pvalues)
             changes["rule_params"] = params
         elif key in ("frames_per_kb", "workers"):
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ConfigError(f"{where}: {key} must be a positive integer")
+            high = MAX_FRAMES_PER_KB if key == "frames_per_kb" else MAX_WORKERS
+            if not isinstance(value, int) or isinstance(value, bool) or not 1 <= value <= high:
+                raise ConfigError(
+                    f"{where}: {key} must be a positive integer, at most {high}; got {value!r}"
+                )
             changes[key] = value
         else:
             known = ["topics", "rules", "frames_per_kb", "workers", *_SECTIONS]
@@ -407,8 +454,8 @@ def build_config(args: argparse.Namespace) -> AuditConfig:
             raise ConfigError(f"--merge-gap {merge_gap}: expected seconds in [0, 3600]")
         changes["report"] = dataclasses.replace(cfg.report, merge_gap_s=merge_gap)
     if getattr(args, "workers", None) is not None:
-        if args.workers < 1:
-            raise ConfigError("--workers must be at least 1")
+        if not 1 <= args.workers <= MAX_WORKERS:
+            raise ConfigError(f"--workers {args.workers}: expected 1 to {MAX_WORKERS}")
         changes["workers"] = args.workers
     cfg = dataclasses.replace(cfg, **changes)
     _check_rule_params(cfg, getattr(args, "config", None))

@@ -224,7 +224,10 @@ def _mark_lane_changes(
         & steady_before
         & steady_after
     )
-    for j in range(1, hold + 1):
+    frame = tracks["frame"].to_numpy(np.int64)
+    # a hold longer than the log reaches past every track's end: the loop ends with the log
+    span = int(frame.max() - frame.min()) + 1 if len(frame) else 0
+    for j in range(1, min(hold, span) + 1):
         # hysteresis: the new offset holds (past a junction: what is seen before it) ...
         later = np.minimum(row_at_or_before(key, key[end] + j), post_hi)
         candidate &= sign * shift(later) >= cfg.lane_change_min_m

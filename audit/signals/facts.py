@@ -273,7 +273,8 @@ def _braking_for_line(ego: _Ego, period_s: float) -> np.ndarray:
     frames = np.arange(n)
     # a longer window runs into the moment the driver lets go again when the light changes
     decel = np.zeros(n)
-    for k in range(2, max(2, frames_for(BRAKE_WINDOW_S, period_s)) + 1):
+    # past the log's last frame every window ends on it and only slows: bounded by the log
+    for k in range(2, max(2, min(frames_for(BRAKE_WINDOW_S, period_s), n - 1)) + 1):
         later = ego.speed_mps[np.minimum(frames + k, n - 1)]
         decel = np.maximum(decel, (ego.speed_mps - later) / (k * period_s))
     room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
@@ -675,7 +676,8 @@ def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold:
         starts = run_start[run - 1]
         fresh = (starts == 0) | (state[np.maximum(starts - 1, 0)] == "")
         steady = (run_end[run - 1] - starts + 1 >= hold) | fresh
-        for d in range(1, ahead + 1):
+        # a look-ahead past the log's end finds no later claim: the loop ends with the log
+        for d in range(1, min(ahead, n) + 1):
             pad = min(d, n)  # a log shorter than `ahead` frames: no frame has a later one
             later = np.r_[state[d:], np.full(pad, "", dtype=object)]
             lasting = np.r_[run_len[d:], np.zeros(pad, dtype=np.int64)] >= hold

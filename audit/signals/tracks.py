@@ -127,7 +127,7 @@ def median_speed(speed_mps: np.ndarray, segment: np.ndarray, window: int) -> np.
     """Centred running median of each row's speed over `window` rows of its own segment
     (scipy's median_filter); rows whose window would leave the segment keep their speed."""
     half = window // 2
-    if half < 1 or len(speed_mps) == 0:
+    if half < 1 or 2 * half + 1 > len(speed_mps):  # no row's window fits: every row keeps its own
         return speed_mps
     med = median_filter(speed_mps, size=2 * half + 1, mode="nearest")
     idx = np.arange(len(speed_mps))
