@@ -265,17 +265,23 @@ def _brake_then_speed_up() -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("turn", ["while_it_could_stop", "after_it_could_not"])
-def test_speeding_up_under_the_red_until_it_cannot_stop_is_not_held(turn: str) -> None:
-    # the claim says red while the ego brakes briefly and speeds up again; it turns green
-    # either 1 frame after the ego starts speeding up (v^2 / 2d still under 5 m/s^2: the driver
-    # may have seen the change coming) or 3 m before the line, after the frame from which the
-    # ego could no longer stop: it went on under the red it was shown
+@pytest.mark.parametrize(
+    "turn", ["as_it_stops_braking", "while_it_speeds_up", "after_it_could_not"]
+)
+def test_speeding_up_under_the_red_is_not_being_held_by_it(turn: str) -> None:
+    # the claim says red while the ego brakes briefly and speeds up again; it turns green at the
+    # ego's slowest (it stopped braking as the change came: held), 0.3 s into its speeding up
+    # (still able to stop, but it accelerated towards a red it was shown), or 3 m before the
+    # line, after the frame from which the ego could no longer stop at 5 m/s^2
     x = _brake_then_speed_up()
     v = np.gradient(x) / 0.1
     d = STOP_LINE_X_M - x
     speeding = int(np.argmax((x >= STOP_LINE_X_M - 17.0) & (np.diff(v, prepend=v[0]) > 0.05)))
-    at = speeding + 1 if turn == "while_it_could_stop" else int(np.argmax(d <= 3.0))
+    at = {
+        "as_it_stops_braking": speeding - 1,
+        "while_it_speeds_up": speeding + 3,
+        "after_it_could_not": int(np.argmax(d <= 3.0)),
+    }[turn]
     committed = v**2 / (2.0 * (d + 2.0)) > 5.0  # 2 m: STOP_LINE_OVERSHOOT_M
     assert committed[at] == (turn == "after_it_could_not")
     claims = light_claims(N, "red")
@@ -283,7 +289,7 @@ def test_speeding_up_under_the_red_until_it_cannot_stop_is_not_held(turn: str) -
     facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
     held = {int(r[0]) for r in facts["claim_turns_while_held"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
-    if turn == "while_it_could_stop":
+    if turn == "as_it_stops_braking":
         assert held and found == set()
     else:
         assert held == set()

@@ -314,7 +314,8 @@ def _claim_turns_while_held(
     """(F, S, State): the ego proceeds at F; before its crossing the claim of S last turns to
     State; within lookahead_s before that turn the ego was held by the claim (it stood, or
     braked for the line: on course to stand before it), and from then to the turn it could
-    still stop before the line at max_stop_decel_mps2; and after
+    still stop before the line at max_stop_decel_mps2 and, unless it stood, did not speed up
+    again (by STOPPING_MIN_DECEL_MPS2 or more on average); and after
     the crossing it speeds up again by at least go_speed_mps over its slowest speed since.
     The driver obeyed what it was shown and went on the change, or pulled away as it came
     (drivers anticipate a change by up to the look-ahead). One that slows only to the speed it
@@ -344,12 +345,34 @@ def _claim_turns_while_held(
         # no longer could went on under it, whatever the claim said next)
         since = np.maximum(last_held[np.maximum(at - 1, 0)], 0)
         pick &= committed[np.maximum(at, 0) + 1] - committed[since] == 0
+        # ... and, unless it stood there (pulling away as the change comes), it did not speed
+        # up again under the red: a driver held by a red stops braking at most, it does not
+        # accelerate towards it while it is still shown
+        for turn in np.unique(at[pick]).tolist():
+            lo_k = int(since[pick & (at == turn)][0])
+            if not _speeds_up_under_red(ego, lo_k, int(turn), period_s):
+                continue
+            pick &= at != turn
         out += [
             (int(f), source, str(state[at[f]]))
             for f in np.flatnonzero(pick)
             if _speeds_up_again(ego.speed_mps, lo[f], cross[f], after, sc.go_speed_mps)
         ]
     return out
+
+
+def _speeds_up_under_red(ego: _Ego, held_at: int, turn: int, period_s: float) -> bool:
+    """From its slowest speed after held_at (a frame it stood or braked for the line) to the
+    frame before the claim's turn, the moving ego sped up by STOPPING_MIN_DECEL_MPS2 or more on
+    average (the turn's own frame may already show its answer to the change). From a stand it
+    may pull away as the change comes."""
+    if ego.stand[held_at] or turn - 1 <= held_at:
+        return False
+    span = ego.speed_mps[held_at:turn]
+    slowest = int(np.argmin(span))
+    gained = float(span[-1] - span[slowest])
+    elapsed = max(len(span) - 1 - slowest, 1) * period_s
+    return gained >= STOPPING_MIN_DECEL_MPS2 * elapsed
 
 
 def _speeds_up_again(
