@@ -117,6 +117,9 @@ class SignalConfig:
     # through a junction) was passing through it (crossing the lanes, returning to its own
     # after an overtaking, choosing its lane after a junction): it avoided nothing there
     lane_settle_s: float = 15.0
+    # the side traffic keeps to by law ("right": CARLA's towns, SUMO, most countries; "left";
+    # "none"): a lane change towards it is the default, one away from it needs a reason
+    keep_side: str = "right"
 
 
 @dataclass(frozen=True)
@@ -212,6 +215,7 @@ _CHOICES = {
     ("invoke", "claims"): INVOKE_CLAIMS,
     ("perception", "behaviour_source"): ("trajectory", "model"),
     ("report", "min_severity"): ("info", "warning", "error"),
+    ("signals", "keep_side"): ("right", "left", "none"),
 }
 
 

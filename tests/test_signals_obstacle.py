@@ -3,6 +3,8 @@ signature (one lane left, nobody driving on in it) and the obstacle region."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -368,3 +370,32 @@ def test_cars_choosing_their_lane_after_a_junction_vacate_nothing(through_juncti
     assert len(rights) == 1
     cid = int(rights["cluster_id"].iloc[0])
     assert (cid, 0 if through_junction else 2) in facts["swerve_same_lane"]
+
+
+@pytest.mark.parametrize("keep_side", ["right", "none"])
+def test_leaving_a_lane_away_from_the_keep_side_always_vacates_it(keep_side: str) -> None:
+    # car 20 keeps right into the right lane at x = 100, then leaves it to the left at x = 190,
+    # 4.5 s later; car 21 drives in the right lane all along and leaves it at x = 200 (seed 505
+    # of the held-out set: a stopped car ahead in the right lane). Moving away from the side
+    # traffic keeps to needs a reason, however briefly the car was in the lane
+    x, y = lane_change(N, 0.0, 12.0, at_x_m=100.0, y0_m=LANE_W_M, shift_m=-LANE_W_M)
+    _, back = lane_change(N, 0.0, 12.0, at_x_m=190.0, y0_m=0.0, shift_m=LANE_W_M)
+    first = track(20, x, y + back)
+    x2, y2 = lane_change(N - 40, 0.0, 12.0, at_x_m=200.0, y0_m=0.0, shift_m=LANE_W_M)
+    scene = Scene(
+        profile_x(N, 60.0, 12.0),
+        np.full(N, 2.0 * LANE_W_M),
+        objects=[first, track(21, x2, y2, first_frame=40)],
+        junctions=False,
+        governed=False,
+        object_claims={LABELS: objects_table()},
+    )
+    cfg = AuditConfig()
+    sc = dataclasses.replace(cfg.signals, keep_side=keep_side)
+    tables = scene.tables()
+    events = build_events(tables, sc)
+    clusters = build_clusters(events, tables, cfg.clusters)
+    swerves = swerve_table(tables, events, clusters, sc, 100)
+    lefts = swerves[swerves["behaviour"] == "change_lane_left"]
+    assert lefts["members"].tolist() == [2]
+    assert lefts["same_lane"].tolist() == [2 if keep_side == "right" else 1]

@@ -17,10 +17,11 @@ would tilt the lane), lateral positive to the left.
 
 - The vacated band is the lateral position its members held before their change (the median of
   their pre-change laterals) +- `lane_half_width_m`; `swerve_same_lane` counts the members that
-  came from it, but not those that had entered it at most `lane_settle_s` before (their
-  previous lane change, or their way through a junction, ended that recently): drivers crossing
-  the lanes, returning to their own after an overtaking, or choosing their lane after a
-  junction pass through a lane they do not avoid.
+  came from it, but not those that moved towards the side traffic keeps to (`keep_side`) out of
+  it at most `lane_settle_s` after entering it (their previous lane change, or their way
+  through a junction, ended that recently): drivers crossing the lanes, returning to their own
+  after an overtaking, or settling into their side after a junction pass through a lane they do
+  not avoid. Leaving a lane away from the keep side always counts: it needs a reason.
 - The band's driven coverage: the road swept by the bodies (their own length) of the vehicles
   that move in the band (at least `go_speed_mps`, heading within `lead_max_heading_deg`) from
   `swerve_persist_s` before the swerve's first frame to as long past its last event: an
@@ -226,11 +227,13 @@ def swerve_table(
 
 
 def _settling(changes: pd.DataFrame, events: pd.DataFrame, sc: SignalConfig) -> np.ndarray:
-    """Lane changes out of a lane the vehicle had entered at most `lane_settle_s` before: its
-    previous manoeuvre (a lane change, or its way through a junction) ended that recently. It
-    was passing through that lane (crossing the lanes towards a turn, or back to its own after
-    an overtaking) or choosing its lane after the junction, not driving in it: leaving it, it
-    avoided nothing there."""
+    """Lane changes towards the side traffic keeps to (`keep_side`; either way where "none")
+    out of a lane the vehicle had entered at most `lane_settle_s` before: its previous
+    manoeuvre (a lane change, or its way through a junction) ended that recently. It was
+    passing through that lane (crossing the lanes, back to its own after an overtaking) or
+    settling into its side after the junction, as drivers do by default, not driving in it:
+    leaving it, it avoided nothing there. A change away from the keep side needs a reason (an
+    overtaking, or something in the lane), however briefly the vehicle was in it."""
     moves = events[events["behaviour"].isin((*LANE_CHANGES, *JUNCTION_PASSAGES))]
     moves = moves[moves["behaviour"].isin(LANE_CHANGES) | (moves["junction_id"] != NO_JUNCTION)]
     ends: dict[int, np.ndarray] = {
@@ -238,6 +241,10 @@ def _settling(changes: pd.DataFrame, events: pd.DataFrame, sc: SignalConfig) -> 
     }
     window = round(sc.lane_settle_s * 1e9)
     out = np.zeros(len(changes), dtype=bool)
+    toward = {
+        "right": changes["behaviour"].to_numpy(str) == Behaviour.CHANGE_LANE_RIGHT.value,
+        "left": changes["behaviour"].to_numpy(str) == Behaviour.CHANGE_LANE_LEFT.value,
+    }.get(sc.keep_side, np.ones(len(changes), dtype=bool))
     tracks = changes["track_id"].to_numpy(np.int64)
     starts = changes["start_ns"].to_numpy(np.int64)
     for i, (t, start) in enumerate(zip(tracks.tolist(), starts.tolist())):
@@ -246,7 +253,8 @@ def _settling(changes: pd.DataFrame, events: pd.DataFrame, sc: SignalConfig) -> 
             continue
         k = int(np.searchsorted(before, start, side="right")) - 1  # the last one ended by then
         out[i] = k >= 0 and start - int(before[k]) <= window
-    return out
+    settling: np.ndarray = out & toward
+    return settling
 
 
 def _returns(changes: pd.DataFrame, swerves: list[dict[str, Any]]) -> np.ndarray:
