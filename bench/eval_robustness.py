@@ -25,6 +25,10 @@ Seeds (declared on 2026-12-17, before this matrix was first run or anything tune
   `matrix2` and `random2` had been scored once and were about to be diagnosed, so those two
   are no longer untouched either): seeds 6001-6005 / 6101-6102 in every cell, and randomized
   seeds 7001-7010 / 7101-7104; scored once, at the end of that work.
+- `matrix4` and `random4` (declared on 2026-12-20, before any log of them was simulated, after
+  `matrix3` and `random3` had been scored once and `matrix3`'s misses were about to be
+  diagnosed): seeds 8001-8005 / 8101-8102 in every cell, and randomized seeds 9001-9010 /
+  9101-9104; scored once, at the end of that work.
 
 Per cell and pack: errors, errors with evidence (simulator truth, never the rules), findings,
 tp, fp, fn, excused, incident precision and recall (evidence), the share of errors with
@@ -84,8 +88,10 @@ SEEDS = {
     "random2": {"errors": range(5001, 5011), "clean": range(5101, 5105)},
     "matrix3": {"errors": range(6001, 6006), "clean": range(6101, 6103)},
     "random3": {"errors": range(7001, 7011), "clean": range(7101, 7105)},
+    "matrix4": {"errors": range(8001, 8006), "clean": range(8101, 8103)},
+    "random4": {"errors": range(9001, 9011), "clean": range(9101, 9105)},
 }
-RANDOMIZED = ("random", "random2", "random3")
+RANDOMIZED = ("random", "random2", "random3", "random4")
 INTERSECTION = ["--scenario", "intersection", "--network", "grid", "--vehicles", "100"]
 OBSTACLE = ["--scenario", "obstacle", "--obstacle", "vehicle", "--vehicles", "100"]
 CLEAN = ["--flip-rate", "0", "--keep-obstacle-label"]
