@@ -64,6 +64,10 @@ class SignalConfig:
     # the hardest braking a driver is expected to use to stop for a light that turns red;
     # nearer the line than v^2 / 2a it goes on (the dilemma zone), so the red is no evidence
     max_stop_decel_mps2: float = 5.0
+    # the braking a driver uses for a light without alarm (ITE's 3.0 m/s^2, 10 ft/s^2, of its
+    # yellow-interval formula): an ego that could still stop at this when a red claim turned
+    # green had not gone on under the red
+    comfortable_decel_mps2: float = 3.0
     lane_half_width_m: float = 1.6  # lateral offset that still counts as the ego's lane
     lead_max_dist_m: float = 60.0
     cross_min_angle_deg: float = 50.0  # heading difference that makes traffic "cross"

@@ -190,11 +190,12 @@ SIGNALS: dict[str, Predicate] = {
             "within the stop horizon, without crossing it",
         ),
         Predicate(
-            "claim_turns_while_held",
+            "claim_turns_in_time",
             ("F", "S", "State"),
             "the ego proceeds at F; before it crosses the stop line the claim of source S last "
-            "turns to State; under the claim before that turn the ego was held (it stood, or "
-            "braked on course to stand before the line), and it speeds up again after crossing",
+            "turns to State; from F to that turn the ego could still have stopped before the "
+            "line, and it did not speed up under the claim (but to pull away from a stand as "
+            "the change came)",
         ),
         Predicate(
             "junction_blocked",

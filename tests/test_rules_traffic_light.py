@@ -207,7 +207,7 @@ def test_claim_turning_green_while_the_ego_brakes_for_the_line_is_an_exception(
     # through: the crossing happened under the claim's own green
     facts = merge(
         green_scene(10, 19, claim="red"),
-        {"claim_turns_while_held": [(f, LABELS, "green") for f in frames(10, 19)]},
+        {"claim_turns_in_time": [(f, LABELS, "green") for f in frames(10, 19)]},
     )
     assert fired(pack, facts) == {}
 
@@ -215,7 +215,7 @@ def test_claim_turning_green_while_the_ego_brakes_for_the_line_is_an_exception(
 def test_claim_turning_to_another_state_while_braking_is_no_exception(pack: RulePack) -> None:
     facts = merge(
         green_scene(10, 19, claim="red"),
-        {"claim_turns_while_held": [(f, LABELS, "yellow") for f in frames(10, 19)]},
+        {"claim_turns_in_time": [(f, LABELS, "yellow") for f in frames(10, 19)]},
     )
     assert fired(pack, facts) == {RED: set(frames(10, 19))}
 
@@ -226,7 +226,7 @@ def test_the_turn_exception_is_per_claim_source(pack: RulePack) -> None:
         green_scene(10, 19, claim="red"),
         {
             "claim_light": [(f, other, "red") for f in frames(10, 19)],
-            "claim_turns_while_held": [(f, other, "green") for f in frames(10, 19)],
+            "claim_turns_in_time": [(f, other, "green") for f in frames(10, 19)],
         },
     )
     sources = {v.source for v in reason(facts, [pack]).violations()}

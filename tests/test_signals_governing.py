@@ -137,16 +137,18 @@ def test_claim_turning_green_before_the_crossing(mode: str) -> None:
     scene = Scene(x, np.zeros(N), light_claims={LABELS: claims})
     facts = _facts(scene.tables())
     proceeds = {int(r[0]) for r in facts["ego_proceeds"]}
-    turned = {int(r[0]): str(r[2]) for r in facts["claim_turns_while_held"]}
+    turned = {int(r[0]): str(r[2]) for r in facts["claim_turns_in_time"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     assert {f for f in proceeds if f < turn}
-    if mode == "stopping":
+    if mode != "cruising":
+        # it braked for the red (stopping, or slowing to the speed it takes through the
+        # junction): when the claim turned green it could still stop, and it had not sped up
         assert set(turned) == {f for f in proceeds if f < turn}
         assert set(turned.values()) == {"green"}
-        assert found == set()  # the ego braked for the red, then went when it turned green
+        assert found == set()
     else:
-        # cruising: it never reacted to the claimed red; slowing: it slowed to the speed it
-        # takes through the junction, and never sped up again, so it was not stopping
+        # cruising: it never reacted to the claimed red, and 5 m before the line at 10 m/s it
+        # could no longer stop when the claim turned
         assert turned == {}
         assert found and found <= set(range(turn))
 
@@ -208,7 +210,7 @@ def test_pulling_away_as_the_claim_turns_green_is_held_by_the_red(turn_after_s: 
     turn = 50 + round(turn_after_s * 10)
     claims.loc[claims["frame"] >= turn, "state"] = "green"
     facts = _facts(Scene(ego_x, np.zeros(N), light_claims={LABELS: claims}).tables())
-    held = {int(r[0]) for r in facts["claim_turns_while_held"]}
+    held = {int(r[0]) for r in facts["claim_turns_in_time"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     if turn_after_s == 1.0:
         assert held and found == set()
@@ -287,7 +289,7 @@ def test_speeding_up_under_the_red_is_not_being_held_by_it(turn: str) -> None:
     claims = light_claims(N, "red")
     claims.loc[claims["frame"] >= at, "state"] = "green"
     facts = _facts(Scene(x, np.zeros(N), light_claims={LABELS: claims}).tables())
-    held = {int(r[0]) for r in facts["claim_turns_while_held"]}
+    held = {int(r[0]) for r in facts["claim_turns_in_time"]}
     found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
     if turn == "as_it_stops_braking":
         assert held and found == set()

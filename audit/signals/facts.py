@@ -72,8 +72,10 @@ from datalog.vocab import SIGNALS, Behaviour, LightState
 
 Row = tuple[int | str, ...]
 STOPPING_MIN_DECEL_MPS2 = 0.5  # ego_stopping: the ego must be braking at least this hard
-BRAKE_WINDOW_S = 0.5  # braking for the line: deceleration measured over this window
-REACCEL_S = 2.0  # claim_turns_while_held: the ego speeds up again within this of crossing
+DECEL_WINDOW_S = 0.3  # claim_turns_in_time: braking now is measured over this
+# claim_turns_in_time: a gain of speed under a claim that is the driver going on, not noise (the
+# same 0.5 m/s that marks braking, over any time)
+SPEED_UP_MPS = 0.5
 JUNCTION_PROBE_PAST_LINE_M = 3.0
 THROUGH_JUNCTION = (
     Behaviour.STRAIGHT.value,
@@ -137,9 +139,7 @@ def build_facts(
     facts["ego_waiting"] = _ego_waiting(ego, sc, selected)
     proceeds, cross = _crossing(ego, sc, period_s)
     facts["ego_proceeds"] = _ego_proceeds(ego, proceeds, selected)
-    facts["claim_turns_while_held"] = _claim_turns_while_held(
-        tables, ego, sc, cross, period_s, selected
-    )
+    facts["claim_turns_in_time"] = _claim_turns_in_time(tables, ego, sc, cross, period_s, selected)
     facts["claim_red_unstoppable"] = _claim_red_unstoppable(tables, ego, sc, selected)
     inside = selected & (ego.junction_id != NO_JUNCTION)
     facts["ego_in_junction"] = _rows(np.flatnonzero(inside), ego.junction_id[inside])
@@ -265,30 +265,21 @@ def _braking(ego: _Ego, period_s: float) -> np.ndarray:
     return out
 
 
-def _braking_for_line(ego: _Ego, period_s: float) -> np.ndarray:
-    """Per frame: the ego brakes for the stop line: its strongest mean deceleration from here
-    over 2 frames up to BRAKE_WINDOW_S would bring it to a stand before the line (v^2 / 2a
-    within the distance left). Slowing a little on the way, for a lead or a turn, is not."""
+def _decelerating(ego: _Ego, period_s: float) -> np.ndarray:
+    """Per frame: the ego slows at STOPPING_MIN_DECEL_MPS2 or more over the next DECEL_WINDOW_S
+    (braking now, however briefly: `_braking` asks it of the next second)."""
     n = len(ego.speed_mps)
-    frames = np.arange(n)
-    # a longer window runs into the moment the driver lets go again when the light changes
-    decel = np.zeros(n)
-    # past the log's last frame every window ends on it and only slows: bounded by the log
-    for k in range(2, max(2, min(frames_for(BRAKE_WINDOW_S, period_s), n - 1)) + 1):
-        later = ego.speed_mps[np.minimum(frames + k, n - 1)]
-        decel = np.maximum(decel, (ego.speed_mps - later) / (k * period_s))
-    room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
-    with np.errstate(divide="ignore", invalid="ignore"):
-        stops_in = ego.speed_mps**2 / (2.0 * decel)
-        out: np.ndarray = (decel >= STOPPING_MIN_DECEL_MPS2) & (room > 0.0) & (stops_in <= room)
+    ahead = np.minimum(np.arange(n) + max(frames_for(DECEL_WINDOW_S, period_s), 1), n - 1)
+    span_s = np.maximum(ahead - np.arange(n), 1) * period_s
+    out: np.ndarray = ego.speed_mps - ego.speed_mps[ahead] >= STOPPING_MIN_DECEL_MPS2 * span_s
     return out
 
 
-def _cannot_stop(ego: _Ego, sc: SignalConfig) -> np.ndarray:
-    """Per frame: stopping before the line would take more than max_stop_decel_mps2."""
+def _cannot_stop(ego: _Ego, decel_mps2: float) -> np.ndarray:
+    """Per frame: stopping before the line would take more than decel_mps2."""
     room = np.where(ego.governed, ego.stop_dist_m, np.nan) + STOP_LINE_OVERSHOOT_M
     with np.errstate(divide="ignore", invalid="ignore"):
-        out: np.ndarray = (room <= 0.0) | (ego.speed_mps**2 / (2.0 * room) > sc.max_stop_decel_mps2)
+        out: np.ndarray = (room <= 0.0) | (ego.speed_mps**2 / (2.0 * room) > decel_mps2)
     return out
 
 
@@ -303,7 +294,7 @@ def _claim_states(claims: pd.DataFrame, n: int) -> np.ndarray:
     return state
 
 
-def _claim_turns_while_held(
+def _claim_turns_in_time(
     tables: LogTables,
     ego: _Ego,
     sc: SignalConfig,
@@ -312,23 +303,23 @@ def _claim_turns_while_held(
     selected: np.ndarray,
 ) -> list[Row]:
     """(F, S, State): the ego proceeds at F; before its crossing the claim of S last turns to
-    State; within lookahead_s before that turn the ego was held by the claim (it stood, or
-    braked for the line: on course to stand before it), and from then to the turn it could
-    still stop before the line at max_stop_decel_mps2 and, unless it stood, did not speed up
-    again (by STOPPING_MIN_DECEL_MPS2 or more on average); and after
-    the crossing it speeds up again by at least go_speed_mps over its slowest speed since.
-    The driver obeyed what it was shown and went on the change, or pulled away as it came
-    (drivers anticipate a change by up to the look-ahead). One that slows only to the speed it
-    takes through the junction (a turn) does not speed up again; one that drove off long
-    before the claim turned was not held by it."""
+    State; on no frame from F to that turn had the ego gone on under the old state (stopping
+    would have taken more than comfortable_decel_mps2 while it was not braking, or more than
+    max_stop_decel_mps2 even braking); and it did not speed up under the claim (by SPEED_UP_MPS
+    or more), except to pull away from a stand within lookahead_s of the turn (drivers
+    anticipate a change by that much). Such a driver did what the claim showed it, so its
+    crossing after the change contradicts nothing. One that sped up towards the line under the
+    red, or came so near it, that fast, without braking, went on under it, whatever the claim
+    said next."""
     n = len(cross)
     frames = np.arange(n)
-    after = frames_for(REACCEL_S, period_s)
     anticipate = frames_for(sc.lookahead_s, period_s)
-    held_now = _braking_for_line(ego, period_s) | ego.stand
-    held = np.r_[0, np.cumsum(held_now)]
-    last_held = np.maximum.accumulate(np.where(held_now, frames, -1))
-    committed = np.r_[0, np.cumsum(_cannot_stop(ego, sc) & ego.governed)]
+    # gone on: stopping would take harder braking than a driver uses for a light, and it is not
+    # braking; or more than the hardest (max_stop_decel_mps2) even though it brakes
+    gone_on = (_cannot_stop(ego, sc.comfortable_decel_mps2) & ~_decelerating(ego, period_s)) | (
+        _cannot_stop(ego, sc.max_stop_decel_mps2)
+    )
+    committed = np.r_[0, np.cumsum(gone_on & ego.governed)]
     out: list[Row] = []
     for source in sorted(tables.light_claims):
         state = _claim_states(tables.light_claims[source], n)
@@ -337,52 +328,27 @@ def _claim_turns_while_held(
         pick = selected & (cross >= 0)
         at = np.where(pick, last_turn[np.maximum(cross, 0)], -1)
         pick &= at > frames
-        # held within the look-ahead before the turn (how far a driver anticipates a change)
-        lo = np.maximum(at - anticipate, 0)
-        pick &= held[np.maximum(at, 0)] - held[lo] > 0
-        # ... and held until the turn: from its last stand or braking before the turn it could
-        # still stop before the line on every frame (one that sped up under the red until it
-        # no longer could went on under it, whatever the claim said next)
-        since = np.maximum(last_held[np.maximum(at - 1, 0)], 0)
-        pick &= committed[np.maximum(at, 0) + 1] - committed[since] == 0
-        # ... and, unless it stood there (pulling away as the change comes), it did not speed
-        # up again under the red: a driver held by a red stops braking at most, it does not
-        # accelerate towards it while it is still shown
-        for turn in np.unique(at[pick]).tolist():
-            lo_k = int(since[pick & (at == turn)][0])
-            if not _speeds_up_under_red(ego, lo_k, int(turn), period_s):
-                continue
-            pick &= at != turn
+        # it had not gone on under the old state on any frame from F to the turn
+        pick &= committed[np.maximum(at, 0)] - committed[frames] == 0
         out += [
             (int(f), source, str(state[at[f]]))
             for f in np.flatnonzero(pick)
-            if _speeds_up_again(ego.speed_mps, lo[f], cross[f], after, sc.go_speed_mps)
+            if not _speeds_up_under_claim(ego, min(int(f), int(at[f]) - anticipate), int(at[f]))
         ]
     return out
 
 
-def _speeds_up_under_red(ego: _Ego, held_at: int, turn: int, period_s: float) -> bool:
-    """From its slowest speed after held_at (a frame it stood or braked for the line) to the
-    frame before the claim's turn, the moving ego sped up by STOPPING_MIN_DECEL_MPS2 or more on
-    average (the turn's own frame may already show its answer to the change). From a stand it
-    may pull away as the change comes."""
-    if ego.stand[held_at] or turn - 1 <= held_at:
+def _speeds_up_under_claim(ego: _Ego, start: int, turn: int) -> bool:
+    """From its slowest speed in [start, turn) to the frame before the claim's turn (the turn's
+    own frame may already show the answer to the change), the ego sped up by SPEED_UP_MPS or
+    more; pulling away from a stand it still held after `start` does not count (a driver
+    anticipates a change by up to the look-ahead: the callers start at most that far back)."""
+    start = max(start, 0)
+    span = ego.speed_mps[start:turn]
+    if len(span) < 2 or ego.stand[start:turn].any():
         return False
-    span = ego.speed_mps[held_at:turn]
     slowest = int(np.argmin(span))
-    gained = float(span[-1] - span[slowest])
-    elapsed = max(len(span) - 1 - slowest, 1) * period_s
-    return gained >= STOPPING_MIN_DECEL_MPS2 * elapsed
-
-
-def _speeds_up_again(
-    speed_mps: np.ndarray, lo: int, cross: int, after: int, margin_mps: float
-) -> bool:
-    """The ego's top speed within `after` frames of its crossing exceeds its slowest speed
-    from `lo` to the crossing by at least margin_mps."""
-    slowest = float(speed_mps[lo : cross + 1].min())
-    top = float(speed_mps[cross : cross + after + 1].max())
-    return top - slowest >= margin_mps
+    return float(span[-1] - span[slowest]) >= SPEED_UP_MPS
 
 
 def _claim_red_unstoppable(
@@ -394,7 +360,7 @@ def _claim_red_unstoppable(
     is no light's cycle, so it is never excused here."""
     n = tables.n_frames
     frames = np.arange(n)
-    cannot = _cannot_stop(ego, sc)
+    cannot = _cannot_stop(ego, sc.max_stop_decel_mps2)
     out: list[Row] = []
     for source in sorted(tables.light_claims):
         state = _claim_states(tables.light_claims[source], n)
