@@ -120,14 +120,32 @@ def obstacle_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
     if members:
         evidence["cluster_members_max"] = max(members)
     _put(evidence, "junction_dist_m", _span(junction))
+    at = _obstacle_at(rows, index)
+    if at is not None:
+        evidence["obstacle_x_m"], evidence["obstacle_y_m"] = at
     text = {
         "cluster_ids": _ids_text(cluster_ids),
         "cluster_members": str(max(members)) if members else "?",
         "behaviours": ", ".join(b.replace("_", " ") for b in sorted(behaviours)) or "?",
         "junction_dist_m": _span_text(_span(junction)) if junction else "more than the limit",
+        "obstacle_at": f"x {at[0]:.1f} m, y {at[1]:.1f} m" if at is not None else "?",
     }
     weight = sum(weight_per_frame.values()) / max(len(weight_per_frame), 1)
     return Support(evidence, text, weight)
+
+
+def _obstacle_at(rows: Sequence[WitnessRow], index: FactIndex) -> tuple[float, float] | None:
+    """The estimated obstacle position (swerve_obstacle_at, metres) of the swerve that
+    supports the most frames (ties: the lowest id); None where it has none."""
+    frames: dict[int | str, set[int]] = {}
+    for f, _s, w in rows:
+        frames.setdefault(w, set()).add(f)
+    for cluster in sorted(frames, key=lambda c: (-len(frames[c]), str(c))):
+        for row in index.get("swerve_obstacle_at", {}).get(cluster, ()):
+            xy = _ints(row[1:3])
+            if len(xy) == 2:
+                return round(xy[0] * 0.01, 2), round(xy[1] * 0.01, 2)
+    return None
 
 
 def generic_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:

@@ -23,7 +23,15 @@ FINDING_COLUMNS: tuple[str, ...] = (
     "explanation",
     "chain",
     "evidence",
+    # appended (issue 15): time into the log, the light, the estimated obstacle position
+    "start_s",
+    "end_s",
+    "light_id",
+    "obstacle_x_m",
+    "obstacle_y_m",
 )
+# The columns of findings.csv before `start_s` was appended: files with only these still load.
+FINDING_COLUMNS_V1: tuple[str, ...] = FINDING_COLUMNS[: FINDING_COLUMNS.index("start_s")]
 
 
 @dataclass(frozen=True)
@@ -39,11 +47,16 @@ class Finding:
     end_ns: int
     claimed: str
     inferred: str
-    confidence: float  # 0..1
+    confidence: float  # 0..1, a support score (datalog.incidents), not a probability
     explanation: str  # one sentence built from the evidence
     severity: Severity = Severity.WARNING
     chain: tuple[str, ...] = ()  # sub-rules that fired, in the order they support the finding
     evidence: Mapping[str, object] = field(default_factory=dict)  # JSON-able witnesses
+    start_s: float | None = None  # seconds from the log's first frame to first_frame
+    end_s: float | None = None  # ... to last_frame
+    light_id: str = ""  # the light(s) the incident is about, ", "-joined; "" for other packs
+    obstacle_x_m: float | None = None  # the estimated obstacle position (map frame)
+    obstacle_y_m: float | None = None
 
     @property
     def frames(self) -> int:

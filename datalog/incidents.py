@@ -1,6 +1,8 @@
 """Derivations into findings: incidents (runs of frames), evidence, confidence, explanations.
 
-Confidence of an incident = coverage × agreement, where
+The confidence is a support score, not a probability (docs/findings.md): it grows with the
+number of independent vehicles behind the finding and is not calibrated against how often
+findings are right. Confidence of an incident = coverage × agreement, where
 - coverage is the fraction of frames in [first_frame, last_frame] on which the rule fired
   (below 1 only when `gap_frames` > 0 bridged frames without it), and
 - agreement = 1 − 0.5^k, with k the mean number of independent vehicles supporting each
@@ -64,6 +66,24 @@ def _stamp(stamps_ns: np.ndarray, frame: int) -> int:
     return int(stamps_ns[frame])
 
 
+def _into_log_s(stamps_ns: np.ndarray, frame: int) -> float:
+    """Seconds from the log's first frame to `frame`, to the millisecond."""
+    return round((_stamp(stamps_ns, frame) - int(stamps_ns[0])) / 1e9, 3)
+
+
+def _light_id(evidence: Mapping[str, object]) -> str:
+    """The `light_id` column: the evidence's `light_ids`, ", "-joined ("" without any)."""
+    ids = evidence.get("light_ids")
+    return ", ".join(str(i) for i in ids) if isinstance(ids, list | tuple) else ""
+
+
+def _metres(evidence: Mapping[str, object], key: str) -> float | None:
+    value = evidence.get(key)
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    return None
+
+
 def _fill(template: str, fields: Mapping[str, str]) -> str:
     """A template checked at load (datalog.registry) filled with the incident's fields;
     a field the evidence function did not fill is the pack's fault, named here."""
@@ -97,6 +117,7 @@ def _finding(
     order = {s.id: i for i, s in enumerate(pack.subrules)}  # ties: the pack's own order
     subs = sorted(counts, key=lambda s: (-counts[s], order.get(s, len(order)), s))
     chain = (*(f"{pack.name}.{s}" for s in subs), spec.id)
+    start_s, end_s = _into_log_s(stamps_ns, first), _into_log_s(stamps_ns, last)
     fields = {
         **support.text,
         "claimed": spec.claimed,
@@ -106,6 +127,8 @@ def _finding(
         "frames": str(last - first + 1),
         "source": run[0].source,
         "rule_id": spec.id,
+        "start_s": f"{start_s:.1f}",
+        "end_s": f"{end_s:.1f}",
     }
     clauses = [_fill(sub.clause, fields) for s in subs if (sub := pack.subrule(s)) and sub.clause]
     fields["reasons"] = ", and ".join(clauses) if clauses else "the rule " + spec.id + " fired"
@@ -125,6 +148,11 @@ def _finding(
         severity=spec.severity,
         chain=chain,
         evidence=evidence,
+        start_s=start_s,
+        end_s=end_s,
+        light_id=_light_id(support.evidence),
+        obstacle_x_m=_metres(support.evidence, "obstacle_x_m"),
+        obstacle_y_m=_metres(support.evidence, "obstacle_y_m"),
     )
 
 

@@ -10,9 +10,21 @@ from pathlib import Path
 from datalog.lint import ParsedRule
 from datalog.vocab import Severity
 
-# Fields every explanation template may use besides the pack's own text_fields.
+# Fields every explanation template may use besides the pack's own text_fields
+# (start_s / end_s: seconds from the log's first frame, one decimal, e.g. "15.4").
 GENERIC_FIELDS = frozenset(
-    {"claimed", "inferred", "first_frame", "last_frame", "frames", "source", "rule_id", "reasons"}
+    {
+        "claimed",
+        "inferred",
+        "first_frame",
+        "last_frame",
+        "frames",
+        "source",
+        "rule_id",
+        "reasons",
+        "start_s",
+        "end_s",
+    }
 )
 
 

@@ -237,6 +237,12 @@ SIGNALS: dict[str, Predicate] = {
             "first stretch nobody drove through (no traffic returns past what they avoided, "
             "so no stretch is known where it stands)",
         ),
+        Predicate(
+            "swerve_obstacle_at",
+            ("C", "X_cm", "Y_cm"),
+            "the estimated position of what swerve C avoided (map frame): the middle of the "
+            "first stretch of the lane its members left that nobody drove through",
+        ),
     )
 }
 

@@ -143,6 +143,27 @@ def _coverage_section(summary: Mapping[str, object]) -> list[str]:
     return lines
 
 
+def _time(f: Finding) -> str:
+    """ "15.4 s – 17.4 s into the log (log clock ..., stamp_ns ...)"; the log clock alone for a
+    finding that does not know its time into the log (read from an older findings.csv)."""
+    clock = f"{_seconds(f.start_ns)} – {_seconds(f.end_ns)}"
+    stamps = f"stamp_ns {f.start_ns}–{f.end_ns}"
+    if f.start_s is None or f.end_s is None:
+        return f"{clock} ({stamps})"
+    return f"{f.start_s:.1f} s – {f.end_s:.1f} s into the log (log clock {clock}, {stamps})"
+
+
+def _where(f: Finding) -> list[str]:
+    """The light and the estimated obstacle position, where the finding names them."""
+    lines = [f"- light: {md_text(f.light_id)}"] if f.light_id else []
+    if f.obstacle_x_m is not None and f.obstacle_y_m is not None:
+        lines.append(
+            f"- estimated obstacle position (map frame): x {f.obstacle_x_m:.1f} m, "
+            f"y {f.obstacle_y_m:.1f} m"
+        )
+    return lines
+
+
 def _explanation(text: str) -> list[str]:
     return [f"> {md_text(line)}" if line else ">" for line in text.split("\n")]
 
@@ -153,9 +174,11 @@ def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> lis
         f"### {n}. {md_code(f.rule_id)} on {md_code(f.source)}",
         "",
         f"- frames: {f.first_frame}–{f.last_frame} ({f.frames} {_plural(f.frames, 'frame')})",
-        f"- time: {_seconds(f.start_ns)} – {_seconds(f.end_ns)} (stamp_ns {f.start_ns}–{f.end_ns})",
+        f"- time: {_time(f)}",
         f"- claimed: {md_code(f.claimed)}, inferred: {md_code(f.inferred)}",
-        f"- confidence: {f.confidence:.2f}, severity: {f.severity}",
+        *_where(f),
+        f"- confidence (a support score, not a probability): {f.confidence:.2f}, "
+        f"severity: {f.severity}",
         f"- chain: {md_code(chain)}",
         "",
         *_explanation(f.explanation),

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from datalog.findings import FINDING_COLUMNS, Finding
+from datalog.findings import FINDING_COLUMNS, FINDING_COLUMNS_V1, Finding
 from datalog.vocab import Severity
 from reports.errors import ReportError
 from reports.model import BagReport
@@ -28,7 +28,9 @@ CHAIN_SEP = " > "
 FRAME_COLUMNS: tuple[str, ...] = ("frame", "stamp_ns", "source", "claimed", "inferred", "corrected")
 
 _INT_COLUMNS = ("first_frame", "last_frame", "start_ns", "end_ns")
-_STRING_COLUMNS = ("bag", "rule_id", "source", "claimed", "inferred", "explanation")
+_STRING_COLUMNS = ("bag", "rule_id", "source", "claimed", "inferred", "explanation", "light_id")
+# float columns that are empty where a finding has no value (NaN when read back)
+_OPTIONAL_FLOATS = ("start_s", "end_s", "obstacle_x_m", "obstacle_y_m")
 SEVERITY_DTYPE = pd.CategoricalDtype([s.value for s in Severity], ordered=True)
 
 
@@ -73,6 +75,10 @@ def _chain_text(chain: Sequence[str], where: str) -> str:
     return CHAIN_SEP.join(chain)
 
 
+def _optional_float(value: float | None) -> str:
+    return "" if value is None else repr(float(value))
+
+
 def finding_row(f: Finding, where: str) -> list[str]:
     """One findings.csv row, in FINDING_COLUMNS order."""
     values: dict[str, str] = {
@@ -90,6 +96,11 @@ def finding_row(f: Finding, where: str) -> list[str]:
         "explanation": f.explanation,
         "chain": _chain_text(f.chain, where),
         "evidence": compact_json(f.evidence, f"{where} evidence"),
+        "start_s": _optional_float(f.start_s),
+        "end_s": _optional_float(f.end_s),
+        "light_id": f.light_id,
+        "obstacle_x_m": _optional_float(f.obstacle_x_m),
+        "obstacle_y_m": _optional_float(f.obstacle_y_m),
     }
     return [values[c] for c in FINDING_COLUMNS]
 
@@ -171,16 +182,16 @@ def _read_one(path: Path) -> pd.DataFrame:
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise ReportError(f"{path}: cannot read ({err})") from err
-    if not rows or tuple(rows[0]) != FINDING_COLUMNS:
-        got = rows[0] if rows else []
-        raise ReportError(f"{path}: header is {got}, expected {list(FINDING_COLUMNS)}")
+    header = tuple(rows[0]) if rows else ()
+    if header not in (FINDING_COLUMNS, FINDING_COLUMNS_V1):  # a file written before start_s
+        raise ReportError(f"{path}: header is {list(header)}, expected {list(FINDING_COLUMNS)}")
     body = rows[1:]
     for n, row in enumerate(body, start=2):
-        if len(row) != len(FINDING_COLUMNS):
-            raise ReportError(
-                f"{path}: record {n} has {len(row)} fields, expected {len(FINDING_COLUMNS)}"
-            )
-    raw = pd.DataFrame(body, columns=list(FINDING_COLUMNS), dtype=object)
+        if len(row) != len(header):
+            raise ReportError(f"{path}: record {n} has {len(row)} fields, expected {len(header)}")
+    raw = pd.DataFrame(body, columns=list(header), dtype=object)
+    for col in FINDING_COLUMNS[len(header) :]:
+        raw[col] = ""  # the appended columns of an older file: no value
     return _typed(raw, path)
 
 
@@ -197,6 +208,9 @@ def _typed(raw: pd.DataFrame, path: Path) -> pd.DataFrame:
                 out[col] = pd.array([int(v) for v in raw[col]], dtype="int64")
             elif col == "confidence":
                 out[col] = pd.array([float(v) for v in raw[col]], dtype="float64")
+            elif col in _OPTIONAL_FLOATS:
+                values = [float(v) if v != "" else math.nan for v in raw[col]]
+                out[col] = pd.array(values, dtype="float64")
             elif col == "severity":
                 out[col] = pd.Categorical(list(raw[col]), dtype=SEVERITY_DTYPE)
             elif col == "chain":
@@ -219,7 +233,9 @@ def load(folder: str | Path) -> pd.DataFrame:
     """findings.csv of a bag folder (or of every bag folder under a parent), with dtypes.
 
     ints int64, confidence float64, text "string", severity an ordered category
-    (info < warning < error), evidence a dict, chain a tuple of sub-rule names.
+    (info < warning < error), evidence a dict, chain a tuple of sub-rule names; start_s,
+    end_s, obstacle_x_m and obstacle_y_m float64 (NaN where empty, and for a file written
+    before those columns were appended), light_id "string" ("" where none).
     """
     files = _findings_files(Path(folder))
     frames = [_read_one(p) for p in files]
@@ -251,6 +267,17 @@ def to_findings(table: pd.DataFrame) -> list[Finding]:
                 severity=Severity(str(rec["severity"])),
                 chain=tuple(rec["chain"]),
                 evidence=dict(rec["evidence"]),
+                start_s=_nan_none(rec["start_s"]),
+                end_s=_nan_none(rec["end_s"]),
+                light_id=str(rec["light_id"]),
+                obstacle_x_m=_nan_none(rec["obstacle_x_m"]),
+                obstacle_y_m=_nan_none(rec["obstacle_y_m"]),
             )
         )
     return out
+
+
+def _nan_none(value: object) -> float | None:
+    """An optional float column's value: None where it was empty (NaN)."""
+    number = float(value)  # type: ignore[arg-type]
+    return None if math.isnan(number) else number

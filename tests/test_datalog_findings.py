@@ -61,7 +61,10 @@ def test_evidence_and_explanation_come_from_the_witness_facts() -> None:
     assert ev["cluster_members_max"] == 5
     json.dumps(ev)
     text = finding.explanation
-    assert text.startswith("Claimed green from frame 120 to 141, but the ego waited 3.0 m")
+    assert text.startswith(
+        "Claimed green for light 5 from frame 120 to 141 (12.0 s to 14.1 s into the log), "
+        "but the ego waited 3.0 m"
+    )
     assert "lead vehicle 17" in text and "cross traffic cluster 4 (5 vehicles)" in text
 
 

@@ -63,7 +63,7 @@ def test_quick_start_shows_a_finding(tmp_path: Path) -> None:
         ["bash", "-c", show], cwd=tmp_path, capture_output=True, text=True, check=True
     ).stdout
     assert "### 0. `traffic_light.red_contradicted`" in shown
-    assert "> Claimed red from frame" in shown  # the explanation a person reads
+    assert "> Claimed red for light 8 from frame 92 to 111 (9.2 s to 11.1 s into the log)" in shown
     assert "![bird's-eye view of finding 0]" in shown
 
 

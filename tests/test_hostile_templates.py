@@ -11,7 +11,8 @@ from datalog.registry import PACK_DIR
 from datalog.template import TemplateFault, fill_template
 
 EXPLANATION = (
-    'explanation = "Claimed {claimed} from frame {first_frame} to {last_frame}, but {reasons}."'
+    'explanation = "Claimed {claimed} for light {light_ids} from frame {first_frame} to '
+    '{last_frame} ({start_s} s to {end_s} s into the log), but {reasons}."'
 )
 CLAUSE = (
     'clause = "the ego braked to a stand at the stop line, first in its lane, '

@@ -77,11 +77,11 @@ def test_load_errors_name_the_path(tmp_path: Path) -> None:
     with pytest.raises(ReportError, match=r"bad/findings.csv.*header"):
         load(bad)
     header = ",".join(FINDING_COLUMNS)
-    row = "b,r,s,1,x,1,2,c,i,0.5,warning,e,,{}"
+    row = "b,r,s,1,x,1,2,c,i,0.5,warning,e,,{},,,,,"
     (bad / "findings.csv").write_text(f"{header}\n{row}\n", encoding="utf-8")
     with pytest.raises(ReportError, match="last_frame"):
         load(bad)
-    row = "b,r,s,1,2,1,2,c,i,0.5,fatal,e,,{}"
+    row = "b,r,s,1,2,1,2,c,i,0.5,fatal,e,,{},,,,,"
     (bad / "findings.csv").write_text(f"{header}\n{row}\n", encoding="utf-8")
     with pytest.raises(ReportError, match="severity"):
         load(bad)
@@ -104,6 +104,7 @@ _json = st.recursive(
     max_leaves=8,
 )
 _ints = st.integers(min_value=-(2**62), max_value=2**62)
+_optional_float = st.none() | st.floats(allow_nan=False, allow_infinity=False)
 
 
 @st.composite
@@ -123,6 +124,11 @@ def findings(draw: st.DrawFn) -> Finding:
         severity=draw(st.sampled_from(list(Severity))),
         chain=tuple(draw(st.lists(_step, max_size=4))),
         evidence=draw(st.dictionaries(_text, _json, max_size=4)),
+        start_s=draw(_optional_float),
+        end_s=draw(_optional_float),
+        light_id=draw(_text),
+        obstacle_x_m=draw(_optional_float),
+        obstacle_y_m=draw(_optional_float),
     )
 
 

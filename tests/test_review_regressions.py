@@ -41,9 +41,9 @@ def test_params_entry_that_is_not_a_table_is_a_rule_error(tmp_path: Path) -> Non
 
 def test_an_integer_beyond_int64_in_findings_csv_is_a_report_error(tmp_path: Path) -> None:
     header = ",".join(FINDING_COLUMNS)
-    row = f"b,r,s,{2**70},{2**70 + 1},1,2,c,i,0.5,warning,e,,{{}}"
+    row = f"b,r,s,{2**70},{2**70 + 1},1,2,c,i,0.5,warning,e,,{{}},,,,,"
     (tmp_path / "findings.csv").write_text(f"{header}\n{row}\n", encoding="utf-8")
-    with pytest.raises(ReportError, match=r"findings\.csv"):
+    with pytest.raises(ReportError, match=r"findings\.csv: column 'first_frame'"):
         load(tmp_path)
 
 

@@ -119,7 +119,8 @@ def obstacle_facts(
     ego_xy_m: tuple[np.ndarray, np.ndarray],
 ) -> dict[str, list[Row]]:
     """Rows of the obstacle predicates (lane_change_cluster, claimed_object_ahead,
-    region_observed, ego_in_cluster, swerve_same_lane, swerve_lane_used, swerve_open_ended) and
+    region_observed, ego_in_cluster, swerve_same_lane, swerve_lane_used, swerve_open_ended,
+    swerve_obstacle_at) and
     the cluster_junction_dist rows of the clusters and the swerves."""
     swerves = swerve_table(tables, events, clusters, sc, hold)
     return {
@@ -141,6 +142,13 @@ def obstacle_facts(
             (int(c), int(v))
             for c, used in zip(swerves["cluster_id"], swerves["lane_used_by"])
             for v in used
+        ],
+        "swerve_obstacle_at": [
+            (int(c), round(float(x) * 100.0), round(float(y) * 100.0))
+            for c, x, y in zip(
+                swerves["cluster_id"], swerves["obstacle_x_m"], swerves["obstacle_y_m"]
+            )
+            if np.isfinite(x) and np.isfinite(y)
         ],
         "swerve_open_ended": [
             (int(c),)
