@@ -99,3 +99,21 @@ def test_a_findings_csv_written_before_the_new_columns_still_loads(tmp_path: Pat
     (back,) = to_findings(table)
     assert back.start_s is None and back.obstacle_x_m is None and back.light_id == ""
 
+
+def test_the_confidence_is_no_chance_of_being_right(tmp_path: Path) -> None:
+    """docs/findings.md: the traffic-light findings of the sample bags all score 0.50, and
+    every one of them matches an injected error: the score is not a probability."""
+    logs = []
+    for name in ("town_grid_100", "mixed_town"):
+        for suffix in (".bag", ".manifest.csv"):
+            shutil.copy(ROOT / "sample_bags" / f"{name}{suffix}", tmp_path)
+        logs.append(str(tmp_path / f"{name}.bag"))
+    assert main(["eval", *logs, "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    table = load(tmp_path / "out")
+    lights = table[table["rule_id"].str.startswith("traffic_light.")]
+    assert len(lights) == 4 and set(lights["confidence"]) == {0.5}
+    scores = pd.read_csv(tmp_path / "out" / "eval.csv")
+    (total,) = scores[(scores["bag"] == "(total)") & (scores["pack"] == "traffic_light")].to_dict(
+        "records"
+    )
+    assert total["findings"] == 4 and total["fp"] == 0
