@@ -408,6 +408,13 @@ def load_config(path: str | Path | None) -> AuditConfig:
     return config_from_mapping(data, where=str(p))
 
 
+def pack_name(rule: str) -> str:
+    """The name of a pack as `--rules` names it: itself, or the stem of a .dl/.toml path."""
+    if rule.endswith((".dl", ".toml")) or "/" in rule:
+        return Path(rule).stem
+    return rule
+
+
 def _check_rule_params(cfg: AuditConfig, source: str | None = None) -> None:
     """Parameters for a pack that does not exist are a typo, not a setting to ignore (those of
     a registered pack this run does not use may stay, for the runs that do)."""
@@ -415,13 +422,14 @@ def _check_rule_params(cfg: AuditConfig, source: str | None = None) -> None:
         return
     from datalog import list_packs
 
-    known = list(dict.fromkeys([*list_packs(), *cfg.rules]))
+    known = list(dict.fromkeys([*list_packs(), *cfg.rules, *map(pack_name, cfg.rules)]))
     for name in cfg.rule_params:
         if name not in known:
             where = f"{source}: " if source else ""
             raise ConfigError(
                 f"{where}[rules.{name}]: no rule pack named {name!r}; packs: {', '.join(known)} "
-                "(a pack of your own takes its parameters under the path given to --rules)"
+                "(a pack of your own takes its parameters under its name, the stem of the path "
+                "given to --rules)"
             )
 
 

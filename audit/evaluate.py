@@ -17,7 +17,13 @@ import pandas as pd
 from audit.config import INVOKE_MODES, AuditConfig
 from audit.errors import ConfigError
 from audit.run.claims import OFFLINE_LIGHT_SOURCE
-from audit.run.pipeline import AuditResult, audit_bag, audit_bag_modes, write_options
+from audit.run.pipeline import (
+    AuditResult,
+    audit_bag,
+    audit_bag_modes,
+    rule_packs,
+    write_options,
+)
 from audit.run.runner import BagOutcome, ProgressSink, output_names
 from audit.scoring.frames import (
     light_frame_rows,
@@ -26,7 +32,7 @@ from audit.scoring.frames import (
     uncertainty_split,
 )
 from audit.scoring.incidents import score_incidents, total_rows
-from audit.scoring.manifest import read_manifest
+from audit.scoring.manifest import KIND_PACK, ErrorKind, read_manifest
 from audit.scoring.write import write_eval, write_frame_eval
 from reports import write_reports
 
@@ -57,6 +63,9 @@ def evaluate_logs(
     frame_rows: list[dict[str, Any]] = []
     unc_rows: list[dict[str, Any]] = []
     read = [read_manifest(path) for path in manifests]
+    # the packs that run, by their names (not the paths given to --rules), each scored against
+    # the error kinds it declares; kinds no running pack audits are not its misses
+    pack_kinds = {p.name: _error_kinds(p) for p in rule_packs(cfg)}
     for log, name, manifest in zip(logs, output_names(logs), read):
         if progress is not None:
             progress.start(log)
@@ -73,8 +82,8 @@ def evaluate_logs(
             result.findings,
             manifest,
             tolerance_frames=tolerance_frames,
-            packs=cfg.rules,
             skip_sources=(OFFLINE_LIGHT_SOURCE,),
+            pack_kinds=pack_kinds,
         )
         table.insert(0, "bag", result.report.bag)
         tables.append(table)
@@ -94,6 +103,20 @@ def evaluate_logs(
     unc_table = pd.DataFrame(unc_rows)
     write_frame_eval(out, frames, unc_table)
     return EvalTables(full, frames, unc_table)
+
+
+def _error_kinds(pack: Any) -> tuple[str, ...]:
+    """A pack's `[pack] error_kinds`; a pack without them that is named like a built-in one
+    (a copy of its files) is scored as that one (KIND_PACK)."""
+    declared = tuple(pack.error_kinds)
+    known = [str(k) for k in ErrorKind]
+    for kind in declared:
+        if kind not in known:
+            raise ConfigError(
+                f"rule pack {pack.name} ({pack.path}): [pack] error_kinds names {kind!r}; "
+                f"known: {', '.join(known)}"
+            )
+    return declared or tuple(str(k) for k, p in KIND_PACK.items() if p == pack.name)
 
 
 def _frame_eval(

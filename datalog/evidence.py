@@ -6,9 +6,9 @@ signal facts that carry their distances, speeds and sizes, converted to metres a
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
-from datalog.pack import EvidenceFn, FactIndex, Support
+from datalog.pack import EvidenceFn, FactIndex, FieldRule, SubRule, Support
 
 WitnessRow = tuple[int, str, int | str]
 
@@ -44,16 +44,26 @@ def _put(evidence: dict[str, object], key: str, span: dict[str, float] | None) -
         evidence[f"{key}_max"] = span["max"]
 
 
+# Which sub-rules traffic_light_evidence reads what for (and so which text fields it fills for
+# them): TRAFFIC_LIGHT_FIELDS below says the same for the loader, tested against the function.
+def _waits(sub: str) -> bool:
+    """A sub-rule whose id starts with "red": the ego waits (ego_waiting), else it proceeds."""
+    return sub.startswith("red")
+
+
+_LEAD_SUBS = ("red_queue", "green_with_lead")
+
+
 def traffic_light_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
     frames = sorted({r[0] for r in rows})
-    lead_ids = sorted({w for _f, s, w in rows if s in ("red_queue", "green_with_lead")}, key=str)
+    lead_ids = sorted({w for _f, s, w in rows if s in _LEAD_SUBS}, key=str)
     cluster_ids = sorted({w for _f, s, w in rows if s == "red_cross_flow"}, key=str)
     ego_dist, ego_speed, lead_dist, lead_speed, members = [], [], [], [], []
     lights: set[int | str] = set()
     weight_per_frame: dict[int, float] = {}
     for f, sub, w in rows:
         lights.update(r[1] for r in _rows_at(index, "governed", f))
-        if sub.startswith("red"):
+        if _waits(sub):
             ego_dist += _ints(r[1] for r in _rows_at(index, "ego_waiting", f))
         else:
             for r in _rows_at(index, "ego_proceeds", f):
@@ -163,4 +173,57 @@ def generic_evidence(rows: Sequence[WitnessRow], index: FactIndex) -> Support:
 EVIDENCE: dict[str, EvidenceFn] = {
     "traffic_light": traffic_light_evidence,
     "obstacle": obstacle_evidence,
+}
+
+
+def _from(signal: str, *ids: str) -> Callable[[SubRule], str | None]:
+    """`signal` for the sub-rules `ids` (every sub-rule without ids), else nothing."""
+    return lambda sub: signal if not ids or sub.id in ids else None
+
+
+# text field -> the signal an evidence function reads it from for each sub-rule: the loader
+# refuses a template that uses a field for a sub-rule whose rules never use that signal (the
+# finding would read "?"). Tested against the functions (tests/test_user_packs.py).
+TRAFFIC_LIGHT_FIELDS: dict[str, FieldRule] = {
+    "ego_dist_m": FieldRule(
+        lambda s: "ego_waiting" if _waits(s.id) else "ego_proceeds",
+        "from ego_waiting for sub-rule ids starting with 'red', from ego_proceeds for the others",
+    ),
+    "ego_speed_mps": FieldRule(
+        lambda s: None if _waits(s.id) else "ego_proceeds",
+        "from ego_proceeds, for sub-rule ids not starting with 'red' only",
+    ),
+    "lead_ids": FieldRule(
+        lambda s: {"red_queue": "lead_stopped", "green_with_lead": "lead_proceeds"}.get(s.id),
+        "for sub-rules red_queue (lead_stopped) and green_with_lead (lead_proceeds) only",
+    ),
+    "lead_dist_m": FieldRule(
+        _from("lead_stopped", "red_queue"), "from lead_stopped, for sub-rule red_queue only"
+    ),
+    "lead_speed_mps": FieldRule(
+        _from("lead_proceeds", "green_with_lead"),
+        "from lead_proceeds, for sub-rule green_with_lead only",
+    ),
+    "cluster_ids": FieldRule(
+        _from("cross_flow", "red_cross_flow"), "from cross_flow, for sub-rule red_cross_flow only"
+    ),
+    "cluster_members": FieldRule(
+        _from("cross_flow", "red_cross_flow"), "from cross_flow, for sub-rule red_cross_flow only"
+    ),
+    "light_ids": FieldRule(_from("governed"), "from governed, for every sub-rule"),
+}
+# obstacle_evidence reads the lane-change cluster its witness names, for any sub-rule id
+_CLUSTER_WITNESS = FieldRule(
+    lambda s: "lane_change_cluster" if s.witness == "cluster" else None,
+    'from lane_change_cluster, for sub-rules with witness = "cluster" only',
+)
+OBSTACLE_FIELDS: dict[str, FieldRule] = {
+    name: _CLUSTER_WITNESS
+    for name in ("cluster_ids", "cluster_members", "behaviours", "junction_dist_m", "obstacle_at")
+}
+
+# evidence name -> its text fields and where it reads each from
+EVIDENCE_FIELDS: dict[str, dict[str, FieldRule]] = {
+    "traffic_light": TRAFFIC_LIGHT_FIELDS,
+    "obstacle": OBSTACLE_FIELDS,
 }

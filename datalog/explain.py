@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from datalog.errors import RuleError
 from datalog.lint import Atom, ParsedRule
 from datalog.pack import RulePack
@@ -22,19 +24,29 @@ def _depends(pack: RulePack, head: str) -> list[ParsedRule]:
     return [r for r in pack.rules if r.head.pred in needed]
 
 
-def _find(rule_id: str) -> tuple[RulePack, str]:
+def _find(rule_id: str, pack_path: str | None = None) -> tuple[RulePack, str]:
     pack_name, _, local = rule_id.partition(".")
+    if pack_path is not None:  # a pack of a user's, by the path given to --rules
+        pack = load_pack(Path(pack_path))
+        if pack_name != pack.name or not local:
+            ids = ", ".join(r.id for r in pack.rule_specs)
+            raise RuleError(f"unknown rule {rule_id!r} in pack {pack.name} ({pack_path}): {ids}")
+        return pack, local
     if pack_name in list_packs() and not local:  # a pack, not one of its rules
         ids = ", ".join(r.id for r in load_pack(pack_name).rule_specs)
         raise RuleError(f"{rule_id!r} is a rule pack; explain one of its rules: {ids}")
     if pack_name not in list_packs() or not local:
-        raise RuleError(f"unknown rule {rule_id!r}; `audit list-rules` lists them")
+        raise RuleError(
+            f"unknown rule {rule_id!r}; `audit list-rules` lists them (a rule of a pack of "
+            "your own: `audit explain RULE --pack PATH`)"
+        )
     return load_pack(pack_name), local
 
 
-def explain_rule(rule_id: str) -> str:
-    """Plain text for a violation rule ("traffic_light.green_contradicted") or a sub-rule."""
-    pack, local = _find(rule_id)
+def explain_rule(rule_id: str, pack_path: str | None = None) -> str:
+    """Plain text for a violation rule ("traffic_light.green_contradicted") or a sub-rule;
+    `pack_path`: the .dl (or .toml) of a pack that is not registered."""
+    pack, local = _find(rule_id, pack_path)
     spec = pack.rule(rule_id)
     sub = pack.subrule(local)
     if spec is None and sub is None:

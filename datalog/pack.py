@@ -85,6 +85,15 @@ class Support:
     weight: float  # mean number of independent vehicles supporting each frame
 
 
+@dataclass(frozen=True)
+class FieldRule:
+    """Where an evidence function (datalog.evidence) reads one text field from for a sub-rule:
+    the signal whose facts at the firing frame fill it, or None where it is never filled."""
+
+    reads: Callable[[SubRule], str | None]
+    said: str  # the same in words, for the loader's error: "from ego_proceeds, for ..."
+
+
 # (witness rows (F, Sub, W), facts indexed by predicate then first argument) -> Support
 FactIndex = Mapping[str, Mapping[int | str, Sequence[tuple[int | str, ...]]]]
 EvidenceFn = Callable[[Sequence[tuple[int, str, int | str]], FactIndex], Support]
@@ -108,6 +117,8 @@ class RulePack:
     arities: Mapping[str, int] = field(default_factory=dict)  # derived predicate -> arity
     evidence: EvidenceFn | None = None
     source_text: str = ""  # the .dl text before substitution
+    # the kinds of injected error (`audit simulate` manifests) `audit eval` scores it against
+    error_kinds: tuple[str, ...] = ()
 
     def subrule(self, sub_id: str) -> SubRule | None:
         return next((s for s in self.subrules if s.id == sub_id), None)

@@ -18,12 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from datalog.errors import RuleError
-from datalog.evidence import EVIDENCE
-from datalog.lint import lint_program, parse_program, render_program
+from datalog.evidence import EVIDENCE, EVIDENCE_FIELDS
+from datalog.lint import Atom, ParsedRule, lint_program, parse_program, render_program
 from datalog.pack import (
     GENERIC_FIELDS,
     EvidenceFn,
     ExceptionSpec,
+    FieldRule,
     ParamSpec,
     RuleInfo,
     RulePack,
@@ -34,6 +35,29 @@ from datalog.template import TemplateFault, fill_template, parse_template
 from datalog.vocab import SIGNALS, Severity
 
 PACK_DIR = Path(__file__).resolve().parent / "packs"
+
+# The keys a pack's TOML may hold, per table (docs/rule-packs.md documents every one).
+TOP_KEYS = frozenset({"pack", "params", "subrules", "exceptions", "rules"})
+PACK_KEYS = frozenset(
+    {
+        "name",
+        "description",
+        "requires",
+        "inferred",
+        "text_fields",
+        "evidence",
+        "builtin_evidence",
+        "error_kinds",
+    }
+)
+PARAM_KEYS = frozenset({"default", "unit", "description"})
+SUBRULE_KEYS = frozenset({"id", "head", "witness", "description", "clause"})
+EXCEPTION_KEYS = frozenset({"id", "description"})
+# what the last argument of a sub-rule's head names
+WITNESSES = ("vehicle", "cluster", "light", "none")
+RULE_KEYS = frozenset(
+    {"id", "head", "severity", "claimed", "inferred", "description", "explanation"}
+)
 
 
 @dataclass(frozen=True)
@@ -156,7 +180,7 @@ def _param_specs(meta: Mapping[str, Any], where: str) -> tuple[ParamSpec, ...]:
         at = f"{where} [params.{pname}]"
         if not isinstance(spec, Mapping):
             raise RuleError(f"{at}: must be a table with a default, unit and description")
-        _known_keys(spec, {"default", "unit", "description"}, at)
+        _known_keys(spec, set(PARAM_KEYS), at)
         default = spec.get("default")
         if type(default) is not int:
             raise RuleError(f"{at}: default must be an integer (cm, cm/s, counts)")
@@ -212,13 +236,14 @@ def _check_template(pack: str, where: str, template: str, allowed: set[str]) -> 
 
 def _borrowed_evidence(
     name: str, where: str, head: Mapping[str, Any], evidence: EvidenceFn | None, builtin: bool
-) -> EvidenceFn | None:
+) -> tuple[EvidenceFn | None, Mapping[str, FieldRule]]:
     """`[pack] evidence = "traffic_light"`: use that evidence function (a built-in pack names
-    its own with `builtin_evidence`, read only in PACK_DIR: a copy elsewhere borrows it)."""
+    its own with `builtin_evidence`, read only in PACK_DIR: a copy elsewhere borrows it), with
+    the sub-rules it fills each text field for (EVIDENCE_FIELDS; none known: every one)."""
     key = "evidence" if "evidence" in head or not builtin else "builtin_evidence"
     borrow = head.get(key)
     if borrow is None:
-        return evidence
+        return evidence, {}
     lenders = _lenders()
     fn = lenders.get(borrow) if isinstance(borrow, str) else None
     if fn is None:
@@ -226,7 +251,60 @@ def _borrowed_evidence(
             f"pack {name}, {where} [pack]: {key} = {borrow!r} is no pack with an evidence "
             f"function; known: {', '.join(sorted(lenders))}"
         )
-    return fn
+    fields = EVIDENCE_FIELDS.get(borrow, {}) if fn is EVIDENCE.get(borrow) else {}
+    return fn, fields
+
+
+def _signals_behind(rules: Sequence[ParsedRule], sub: SubRule) -> set[str]:
+    """The predicates used positively by the rules that derive sub-rule `sub` (those of its
+    head naming its id, or all of its head's where none does), through derived ones."""
+    heads = {r.head.pred for r in rules}
+    own = [r for r in rules if r.head.pred == sub.head and sub.id in r.head.args]
+    todo = list(own or [r for r in rules if r.head.pred == sub.head])
+    seen: set[str] = set()
+    used: set[str] = set()
+    while todo:
+        rule = todo.pop()
+        for atom in rule.body:
+            if isinstance(atom, Atom) and not atom.negated:
+                used.add(atom.pred)
+                if atom.pred in heads and atom.pred not in seen:
+                    seen.add(atom.pred)
+                    todo += [r for r in rules if r.head.pred == atom.pred]
+    return used
+
+
+def _check_filled(
+    pack: str,
+    toml: Path,
+    lender: str,
+    fields: Mapping[str, FieldRule],
+    rules: Sequence[ParsedRule],
+    subrules: Sequence[SubRule],
+    specs: Sequence[RuleSpec],
+) -> None:
+    """Every text field a template uses is one the evidence function fills for the sub-rules
+    that template is filled for (a sub-rule's clause for that sub-rule, a rule's explanation
+    for every sub-rule: it may read any of them): the sub-rule's rules use the signal the
+    field is read from. Otherwise the finding would read "?"."""
+
+    def used(template: str) -> list[str]:
+        return [n for is_field, n in parse_template(template) if is_field and n in fields]
+
+    checks = [(f"[[subrules]] {s.id} clause", s.clause, [s]) for s in subrules]
+    checks += [(f"[[rules]] {r.id} explanation", r.explanation, list(subrules)) for r in specs]
+    for where, template, subs in checks:
+        for name in used(template):
+            for sub in subs:
+                signal = fields[name].reads(sub)
+                if signal is not None and signal in _signals_behind(rules, sub):
+                    continue
+                why = f"; the rules of {sub.id} do not use {signal}" if signal else ""
+                raise RuleError(
+                    f"pack {pack}, {toml.name} {where}: field {{{name}}} is not filled for "
+                    f"sub-rule {sub.id!r}: evidence {lender!r} reads it {fields[name].said}"
+                    f"{why}"
+                )
 
 
 def _load(
@@ -241,25 +319,11 @@ def _load(
         meta = tomllib.loads(_read(toml_path, name))
     except tomllib.TOMLDecodeError as err:
         raise RuleError(f"pack {name}, {where}: {err}") from err
-    _known_keys(
-        meta, {"pack", "params", "subrules", "exceptions", "rules"}, f"pack {name}, {where}"
-    )
+    _known_keys(meta, set(TOP_KEYS), f"pack {name}, {where}")
     head = _table(meta, "pack", where)
-    _known_keys(
-        head,
-        {
-            "name",
-            "description",
-            "requires",
-            "inferred",
-            "text_fields",
-            "evidence",
-            "builtin_evidence",
-        },
-        f"pack {name}, {where} [pack]",
-    )
+    _known_keys(head, set(PACK_KEYS), f"pack {name}, {where} [pack]")
     builtin = dl_path.parent.resolve() == PACK_DIR
-    evidence = _borrowed_evidence(name, where, head, evidence, builtin)
+    evidence, filled = _borrowed_evidence(name, where, head, evidence, builtin)
     requires = _strs(head, "requires", f"pack {name}, {where} [pack]")
     for pred in requires:
         if pred not in SIGNALS:
@@ -285,11 +349,11 @@ def _load(
     allowed = set(text_fields) | GENERIC_FIELDS
     at = f"pack {name}, {where}"
     subrules = tuple(_subrule(name, toml_path, s, allowed) for s in _tables(meta, "subrules", at))
-    exceptions = tuple(
-        ExceptionSpec(_str(e, "id", where), _str(e, "description", where, ""))
-        for e in _tables(meta, "exceptions", at)
-    )
+    exceptions = tuple(_exception(name, where, e) for e in _tables(meta, "exceptions", at))
     rule_specs = tuple(_rule_spec(name, toml_path, r, allowed) for r in _tables(meta, "rules", at))
+    if filled:
+        lender = str(head.get("evidence", head.get("builtin_evidence")))
+        _check_filled(name, toml_path, lender, filled, rules, subrules, rule_specs)
     inferred = head.get("inferred")
     _check_declared(name, where, arities, subrules, exceptions, rule_specs, inferred)
     return RulePack(
@@ -309,12 +373,18 @@ def _load(
         arities=arities,
         evidence=evidence,
         source_text=source,
+        error_kinds=_strs(head, "error_kinds", f"pack {name}, {where} [pack]"),
     )
+
+
+def _exception(pack: str, where: str, data: Mapping[str, Any]) -> ExceptionSpec:
+    _known_keys(data, set(EXCEPTION_KEYS), f"pack {pack}, {where} [[exceptions]]")
+    return ExceptionSpec(_str(data, "id", where), _str(data, "description", where, ""))
 
 
 def _subrule(pack: str, toml: Path, data: Mapping[str, Any], allowed: set[str]) -> SubRule:
     at = f"{toml.name} [[subrules]]"
-    _known_keys(data, {"id", "head", "witness", "description", "clause"}, f"pack {pack}, {at}")
+    _known_keys(data, set(SUBRULE_KEYS), f"pack {pack}, {at}")
     sub = SubRule(
         id=_str(data, "id", at),
         head=_str(data, "head", at),
@@ -322,14 +392,17 @@ def _subrule(pack: str, toml: Path, data: Mapping[str, Any], allowed: set[str]) 
         description=_str(data, "description", at, ""),
         clause=_str(data, "clause", at, ""),
     )
+    if sub.witness not in WITNESSES:
+        raise RuleError(
+            f"pack {pack}, {at} {sub.id}: witness = {sub.witness!r}; one of {', '.join(WITNESSES)}"
+        )
     _check_template(pack, f"{toml} [[subrules]] {sub.id} clause", sub.clause, allowed)
     return sub
 
 
 def _rule_spec(pack: str, toml: Path, data: Mapping[str, Any], allowed: set[str]) -> RuleSpec:
     at = f"{toml.name} [[rules]]"
-    keys = {"id", "head", "severity", "claimed", "inferred", "description", "explanation"}
-    _known_keys(data, keys, f"pack {pack}, {at}")
+    _known_keys(data, set(RULE_KEYS), f"pack {pack}, {at}")
     rule_id = _str(data, "id", at)
     if not rule_id.startswith(f"{pack}."):
         raise RuleError(f"pack {pack}, {at}: rule id {rule_id!r} must start with '{pack}.'")

@@ -10,27 +10,29 @@ from audit.cli.terminal import for_terminal, lines_for_terminal
 
 
 def _setup_list_rules(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--pack", help="only this rule pack")
+    p.add_argument("--pack", help="only this rule pack: a name, or the path of a pack's .dl")
 
 
 @command("list-rules", "List rule packs and their rules.", _setup_list_rules)
 def list_rules_cmd(args: argparse.Namespace) -> int:
-    from datalog import list_packs, list_rules, load_pack
+    from datalog import list_packs, load_pack
 
-    names = [args.pack] if args.pack else list_packs()
-    rules = list_rules()
-    for name in names:
+    for name in [args.pack] if args.pack else list_packs():
         pack = load_pack(name)  # a RuleError is one line and exit 2 (audit.cli.main.main)
         print(for_terminal(f"{pack.name}: {pack.description}"))
-        for rule in rules:
-            if rule.pack == pack.name:
-                print(for_terminal(f"  {rule.rule_id:<36} [{rule.severity}] {rule.description}"))
+        for rule in pack.rule_specs:
+            print(for_terminal(f"  {rule.id:<36} [{rule.severity}] {rule.description}"))
     return 0
 
 
 def _setup_explain(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "rule", metavar="RULE", help="a rule id such as traffic_light.green_contradicted"
+    )
+    p.add_argument(
+        "--pack",
+        metavar="PATH",
+        help="the pack's .dl, for a rule of a pack of your own (as given to --rules)",
     )
 
 
@@ -41,7 +43,7 @@ def explain_cmd(args: argparse.Namespace) -> int:
     from datalog import explain_rule
 
     print(
-        lines_for_terminal(explain_rule(args.rule))
+        lines_for_terminal(explain_rule(args.rule, args.pack))
     )  # an unknown rule: RuleError, one line (audit.cli.main.main)
     return 0
 

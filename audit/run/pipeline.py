@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from audit.config import AuditConfig
+from audit.config import AuditConfig, pack_name
 from audit.errors import ConfigError
 from audit.ingest import read_log
 from audit.ingest.tables import LogTables
@@ -95,7 +95,7 @@ def audit_bag_modes(
     Each result is what `audit_bag` gives with `[invoke] mode` set to that mode."""
     say = progress or (lambda _msg: None)
     clock = _Clock()
-    packs = [_load_pack(name, cfg) for name in cfg.rules]
+    packs = rule_packs(cfg)
     clock.lap("rules_load")
 
     say("ingest")
@@ -203,9 +203,16 @@ def write_options(cfg: AuditConfig) -> WriteOptions:
     return WriteOptions(birdseye=cfg.report.birdseye, max_pictures=cfg.report.max_pictures)
 
 
+def rule_packs(cfg: AuditConfig) -> list[Any]:
+    """The rule packs of `cfg.rules` (names or paths), loaded with their parameters."""
+    return [_load_pack(name, cfg) for name in cfg.rules]
+
+
 def _load_pack(name: str, cfg: AuditConfig) -> Any:
     try:
-        return load_pack(name, cfg.rule_params.get(name))
+        # [rules.NAME] by the pack's name; the path given to --rules is still accepted
+        params = cfg.rule_params.get(name, cfg.rule_params.get(pack_name(name)))
+        return load_pack(name, params)
     except RuleError as err:
         raise ConfigError(str(err)) from err
 

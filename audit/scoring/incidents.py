@@ -3,7 +3,7 @@ pack and source."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -48,23 +48,40 @@ def findings_table(findings: Sequence[Finding] | pd.DataFrame) -> pd.DataFrame:
     return table.reset_index(drop=True)
 
 
+PackKinds = Mapping[str, Sequence[str]]  # rule pack -> the error kinds it is scored against
+
+
+def _kind_packs(pack_kinds: PackKinds | None) -> dict[str, set[str]]:
+    """Error kind -> the packs whose findings may match it (KIND_PACK without `pack_kinds`)."""
+    if pack_kinds is None:
+        return {str(k): {p} for k, p in KIND_PACK.items()}
+    out: dict[str, set[str]] = {}
+    for pack, kinds in pack_kinds.items():
+        for kind in kinds:
+            out.setdefault(str(kind), set()).add(pack)
+    return out
+
+
 def match_findings(
     findings: Sequence[Finding] | pd.DataFrame,
     manifest: pd.DataFrame,
     *,
     tolerance_frames: int = 0,
+    pack_kinds: PackKinds | None = None,
 ) -> list[tuple[int, int]]:
-    """(finding index, manifest row) pairs that match; see the module doc for the test."""
+    """(finding index, manifest row) pairs that match; see the module doc for the test.
+    `pack_kinds`: which packs' findings may match which error kinds (default KIND_PACK)."""
     if tolerance_frames < 0:
         raise EvaluationError(f"tolerance_frames must be >= 0, got {tolerance_frames}")
     ft = findings_table(findings)
     man = check_manifest(manifest)
+    kind_packs = _kind_packs(pack_kinds)
     pairs: list[tuple[int, int]] = []
     use_bag = "bag" in man.columns
     for j, err in man.iterrows():
-        pack = KIND_PACK[ErrorKind(str(err["kind"]))]
+        packs = sorted(kind_packs.get(str(ErrorKind(str(err["kind"]))), ()))
         ok = (
-            (ft["pack"] == pack)
+            ft["pack"].isin(packs)
             & (ft["source"].astype(str) == str(err["source"]))
             & (ft["first_frame"] - tolerance_frames <= int(err["last_frame"]))
             & (ft["last_frame"] + tolerance_frames >= int(err["first_frame"]))
@@ -115,23 +132,30 @@ def score_findings(
     tolerance_frames: int = 0,
     packs: Sequence[str] = (),
     skip_sources: Sequence[str] = (),
+    pack_kinds: PackKinds | None = None,
 ) -> pd.DataFrame:
     """Incident-level scores per rule pack and source (EVAL_COLUMNS), "(all)" rows per pack.
 
     `packs` always get their "(all)" row, zeros included (a clean log shows up as such).
     Findings on `skip_sources` are left out: streams the manifest says nothing about (an
     offline model's claims, scored per frame against ground truth instead), whose findings
-    would otherwise all count as false alarms.
+    would otherwise all count as false alarms. With `pack_kinds` (the packs that ran, each
+    with the error kinds of its `[pack] error_kinds`) only those packs get rows, and an error
+    of a kind no pack of them audits is left out instead of counting as a miss.
     """
     ft = findings_table(findings)
     if skip_sources:
         ft = ft[~ft["source"].astype(str).isin(list(skip_sources))].reset_index(drop=True)
+    if pack_kinds is not None:
+        ft = ft[ft["pack"].isin(list(pack_kinds))].reset_index(drop=True)
+        packs = [*packs, *pack_kinds]
     man = check_manifest(manifest)
-    pairs = match_findings(ft, man, tolerance_frames=tolerance_frames)
-    man_pack = [KIND_PACK[ErrorKind(str(k))] for k in man["kind"]]
+    pairs = match_findings(ft, man, tolerance_frames=tolerance_frames, pack_kinds=pack_kinds)
+    kind_packs = _kind_packs(pack_kinds)
+    man_packs = [kind_packs.get(str(ErrorKind(str(k))), set()) for k in man["kind"]]
     keys = sorted(
         set(zip(ft["pack"], ft["source"].astype(str)))
-        | set(zip(man_pack, man["source"].astype(str)))
+        | {(p, str(src)) for ps, src in zip(man_packs, man["source"]) for p in ps}
     )
     rows: list[dict[str, object]] = []
     for pack in sorted({p for p, _ in keys} | set(packs)):
@@ -139,10 +163,10 @@ def score_findings(
             if p != pack:
                 continue
             f_idx = [i for i in range(len(ft)) if ft["pack"][i] == p and ft["source"][i] == source]
-            e_idx = [j for j in range(len(man)) if man_pack[j] == p and man["source"][j] == source]
+            e_idx = [j for j in range(len(man)) if p in man_packs[j] and man["source"][j] == source]
             rows.append(_score_group(p, source, f_idx, e_idx, man["evidence"], pairs))
         f_all = [i for i in range(len(ft)) if ft["pack"][i] == pack]
-        e_all = [j for j in range(len(man)) if man_pack[j] == pack]
+        e_all = [j for j in range(len(man)) if pack in man_packs[j]]
         rows.append(_score_group(pack, ALL_SOURCES, f_all, e_all, man["evidence"], pairs))
     table = pd.DataFrame(rows, columns=list(EVAL_COLUMNS))
     return _eval_dtypes(table)
