@@ -4,6 +4,8 @@ that open each file format."""
 
 from __future__ import annotations
 
+import os
+import stat
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -14,6 +16,7 @@ from rosbags.interfaces import Connection, MessageDefinitionFormat
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from audit.errors import IngestError
 from audit.ingest.typestore import make_typestore
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -123,6 +126,31 @@ class Container(ABC):
         if self.ros1:
             return lambda raw: store.deserialize_ros1(raw, msgtype)
         return lambda raw: store.deserialize_cdr(raw, msgtype)
+
+
+_KINDS = (
+    (stat.S_ISFIFO, "a FIFO"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISSOCK, "a socket"),
+    (stat.S_ISDIR, "a folder"),
+)
+
+
+def require_regular(path: Path) -> None:
+    """Raise IngestError unless `path` (links followed) is a regular file.
+
+    Opening a FIFO blocks until a writer comes, reading a device never ends (and inside
+    SQLite's open neither SIGTERM nor Ctrl-C gets through), so only regular files are ever
+    opened as data; `os.stat` itself never blocks."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        raise IngestError(f"{path}: cannot open it: {err.strerror}") from err
+    if stat.S_ISREG(mode):
+        return
+    kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
+    raise IngestError(f"{path}: {kind}, not a regular file; only regular files are read as logs")
 
 
 def _idl_types(data: str) -> dict[str, Any]:

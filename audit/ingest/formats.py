@@ -35,6 +35,7 @@ from audit.ingest.container import (
     Container,
     Decode,
     brief,
+    require_regular,
 )
 from audit.ingest.recover import recover_db3, recover_mcap, recover_ros1, sqlite_pages_missing
 
@@ -83,6 +84,8 @@ class Rosbag2Folder(Container):
     def __init__(self, path: Path) -> None:
         super().__init__(path, ros1=False)
         self._files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3"))
+        for data in sorted({*self._files, *_named_files(path)}):
+            require_regular(data)  # before rosbags opens any of them
         self._bare: list[Container] | None = None
         try:
             self._folder: _ReaderContainer | None = _ReaderContainer(
@@ -130,6 +133,19 @@ class Rosbag2Folder(Container):
         for c in [self._folder, *(self._bare or [])]:
             if c is not None:
                 c.close()
+
+
+def _named_files(folder: Path) -> list[Path]:
+    """The entries of `folder` (not folders) whose names metadata.yaml mentions: rosbags opens
+    each file the metadata names by its bare name in the folder, with any suffix. A name
+    merely mentioned is checked too: refusing a FIFO the metadata does not name costs less
+    than parsing it here a second time."""
+    try:
+        text = (folder / "metadata.yaml").read_text(encoding="utf-8", errors="replace")
+        entries = [p for p in folder.iterdir() if not p.is_dir()]
+    except OSError:  # rosbags says why
+        return []
+    return [p for p in entries if p.name in text]
 
 
 @dataclass(frozen=True)
@@ -275,6 +291,8 @@ def open_container(path: Path) -> Container:
     """Open `path` with the first registered format whose probe accepts it."""
     if not path.exists():
         raise IngestError(f"{path}: no such file or folder")
+    if not path.is_dir():
+        require_regular(path)  # a FIFO or a device is refused before any probe reads it
     fmt = _format_of(path)
     if fmt is not None:
         return fmt.open(path)
