@@ -101,6 +101,19 @@ class BagSpec:
     topics: Mapping[Role, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
     # the stamp of frame i (None: START_NS + i * FRAME_PERIOD_NS); hostile clocks jump or repeat
     stamp_ns: Callable[[int], int] | None = None
+    # topics written as given (ROS1 only): their own definition text, raw message bytes
+    raw_topics: tuple[RawTopic, ...] = ()
+
+
+@dataclass(frozen=True)
+class RawTopic:
+    """A topic whose definition and message bytes are the test's, not a typestore's: one
+    connection per entry of `msgdefs` (ROS1 .msg text), each with every payload."""
+
+    topic: str
+    msgtype: str  # pkg/msg/Name
+    msgdefs: tuple[str, ...]
+    payloads: tuple[bytes, ...]
 
 
 def build(store: Typestore, typename: str, **values: Any) -> Any:
@@ -404,7 +417,7 @@ def write_bag(path: str | Path, spec: BagSpec, form: str = "ros1") -> Path:
     messages = _messages(store, spec)
     if ros1:
         out = path if path.suffix == ".bag" else path.with_suffix(".bag")
-        _write_ros1(out, store, messages)
+        _write_ros1(out, store, messages, spec.raw_topics)
         return out
     plugin = StoragePlugin.MCAP if form in ("rosbag2-mcap", "mcap") else StoragePlugin.SQLITE3
     if form.startswith("rosbag2"):
@@ -420,13 +433,25 @@ def write_bag(path: str | Path, spec: BagSpec, form: str = "ros1") -> Path:
     return out
 
 
-def _write_ros1(path: Path, store: Typestore, messages: list[tuple[str, str, int, Any]]) -> None:
+def _write_ros1(
+    path: Path,
+    store: Typestore,
+    messages: list[tuple[str, str, int, Any]],
+    raw_topics: Sequence[RawTopic] = (),
+) -> None:
     with Writer1(path) as writer:
         conns: dict[str, Any] = {}
         for topic, msgtype, ns, msg in messages:
             if topic not in conns:
                 conns[topic] = writer.add_connection(topic, msgtype, typestore=store)
             writer.write(conns[topic], ns, store.serialize_ros1(msg, msgtype))
+        for raw in raw_topics:
+            for k, msgdef in enumerate(raw.msgdefs):
+                conn = writer.add_connection(
+                    raw.topic, raw.msgtype, msgdef=msgdef, md5sum="0" * 32, callerid=f"/w{k}"
+                )
+                for i, payload in enumerate(raw.payloads):
+                    writer.write(conn, START_NS + i * FRAME_PERIOD_NS, payload)
 
 
 def _write_ros2(

@@ -17,6 +17,7 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from rosbags.typesys.store import Typestore
 
 from audit.errors import IngestError
+from audit.ingest import budget
 from audit.ingest.typestore import make_typestore
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
@@ -49,6 +50,7 @@ class Container(ABC):
         self.ros1 = ros1
         self.notes: list[str] = []  # warnings gathered while reading (fallbacks taken)
         self._stores: dict[int, Typestore] = {}
+        self._by_definition: dict[tuple[object, str, str], Typestore] = {}
         self._default: Typestore | None = None
 
     @abstractmethod
@@ -75,26 +77,75 @@ class Container(ABC):
         return [c for c in self.connections() if c.topic == topic]
 
     def messages(self, topic: str) -> Iterator[tuple[int, str, Decode, bytes]]:
-        """(receive_ns, msgtype, decode, rawdata) of every message on `topic`, in time order."""
+        """(receive_ns, msgtype, decode, rawdata) of every message on `topic`, in time order,
+        within the budgets of `audit.ingest.budget`: a type that demands too much, or a message
+        shorter than its type's fewest bytes, costs the topic; a message over the message limit
+        is skipped and the topic cut at the topic limit, each with a note."""
         conns = self._topic_conns(topic)
-        decoders: dict[int, tuple[str, Decode]] = {}
+        decoders: dict[int, tuple[str, Decode, int]] = {}
+        priced: dict[int, int] = {}  # store -> its elements unrolled, over the topic
+        total = skipped = 0
         try:
             for conn, ns, raw in self.raw(conns):
                 key = id(conn)
                 if key not in decoders:
-                    decoders[key] = (conn.msgtype, self.decoder(conn))
-                msgtype, decode = decoders[key]
+                    decoders[key] = (conn.msgtype, *self._priced_decoder(conn, priced))
+                msgtype, decode, min_bytes = decoders[key]
+                size = len(raw)
+                if size < min_bytes:
+                    raise TopicError(
+                        f"type {msgtype} declares at least {min_bytes} bytes a message, "
+                        f"a message has {size}; the definition does not fit the data"
+                    )
+                if size > budget.MAX_MESSAGE_BYTES:
+                    skipped += 1
+                    continue
+                total += size
+                if total > budget.MAX_TOPIC_BYTES:
+                    self.notes.append(
+                        f"{self.path}: topic '{topic}': cut after "
+                        f"{budget.MAX_TOPIC_BYTES >> 20} MiB (the topic limit)"
+                    )
+                    break
                 yield ns, msgtype, decode, raw
         except TopicError:
             raise
         except Exception as err:  # any reader failure mid-topic costs this topic only
             raise TopicError(f"cannot read messages: {brief(err)}") from err
+        finally:
+            if skipped:
+                self.notes.append(
+                    f"{self.path}: topic '{topic}': {skipped} messages over "
+                    f"{budget.MAX_MESSAGE_BYTES >> 20} MiB (the message limit) skipped"
+                )
+
+    def _priced_decoder(self, conn: Connection, priced: dict[int, int]) -> tuple[Decode, int]:
+        """The connection's decoder and its type's fewest bytes a message, or TopicError where
+        its definition demands more than a message may (priced before rosbags generates its
+        decoder, which unrolls fixed arrays into code), or where the topic's connections
+        together would have rosbags unroll more than one type may."""
+        store = self.typestore(conn)
+        shape, why = budget.refusal(store.fielddefs, conn.msgtype)
+        if why:
+            raise TopicError(why)
+        priced[id(store)] = shape.unrolled
+        if sum(priced.values()) > budget.MAX_UNROLLED_ELEMENTS:
+            raise TopicError(
+                f"{len(priced)} definitions of the topic declare {sum(priced.values())} "
+                f"fixed-array elements of strings or messages together "
+                f"(limit {budget.MAX_UNROLLED_ELEMENTS}); not decoded"
+            )
+        return self.decoder(conn), shape.min_bytes
 
     def typestore(self, conn: Connection) -> Typestore:
         """The connection's own types (its embedded definition) or the project default."""
         key = id(conn)
         if key not in self._stores:
-            self._stores[key] = self._build_store(conn)
+            # connections with one definition share its store (and rosbags' generated code)
+            same = (conn.msgdef.format, conn.msgdef.data, conn.msgtype)
+            if same not in self._by_definition:
+                self._by_definition[same] = self._build_store(conn)
+            self._stores[key] = self._by_definition[same]
         return self._stores[key]
 
     def _build_store(self, conn: Connection) -> Typestore:
