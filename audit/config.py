@@ -397,6 +397,8 @@ def load_config(path: str | Path | None) -> AuditConfig:
     if path is None:
         return AuditConfig()
     p = Path(path)
+    if p.exists() and not p.is_file():  # a FIFO would block the read, a device never end it
+        raise ConfigError(f"{p}: not a regular file; a config is read from a TOML file")
     try:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -131,6 +131,8 @@ def load_pack(name: str | Path, params: Mapping[str, object] | None = None) -> R
 
 
 def _read(path: Path, pack: str) -> str:
+    if path.exists() and not path.is_file():  # a FIFO would block the read, a device never end it
+        raise RuleError(f"pack {pack}: {path} is not a regular file")
     try:
         return path.read_text(encoding="utf-8")
     except OSError as err:

@@ -60,3 +60,24 @@ def test_a_fifo_or_a_device_named_as_a_log_is_refused_by_its_kind(
     run = run_cli([str(bad), str(good)], tmp_path / "out")
     entry = assert_failed_alone(run, bad, good, "IngestError")
     assert kind in entry["error"], entry
+
+
+@pytest.mark.parametrize("which", ["config", "pack rules", "pack metadata"])
+def test_a_fifo_as_the_config_or_a_rule_pack_file_is_refused(tmp_path: Path, which: str) -> None:
+    import shutil
+
+    packs = Path(__file__).resolve().parents[1] / "datalog" / "packs"
+    for suffix in (".dl", ".toml"):
+        shutil.copy(packs / f"traffic_light{suffix}", tmp_path / f"mine{suffix}")
+    args = [str(good_log(tmp_path)), "--rules", str(tmp_path / "mine.dl")]
+    if which == "config":
+        fifo = tmp_path / "fifo.toml"
+        os.mkfifo(fifo)
+        args += ["--config", str(fifo)]
+    else:
+        fifo = tmp_path / ("mine.dl" if which == "pack rules" else "mine.toml")
+        _fifo_in_place_of(fifo)
+    run = run_cli(args, tmp_path / "out")
+    assert run.code == 2 and "Traceback" not in run.stderr, run.stderr
+    (line,) = run.error_lines()
+    assert str(fifo) in line and "not a regular file" in line, line
