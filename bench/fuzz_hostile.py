@@ -13,7 +13,8 @@ is repeatable and one case can be rebuilt alone (`--only I`):
   wrong types, control characters, long strings; now and then the TOML text itself mutated;
 - rules: a copy of a built-in pack (its .dl and .toml) with line and character mutations and
   hostile lines (Python in comments and strings, format fields, long names), passed as
-  `--rules PATH.dl`.
+  `--rules PATH.dl` (the copy borrows the built-in evidence function, `[pack] evidence`, so an
+  unmutated copy runs as the built-in pack does).
 
 Each run is `python -m audit ... --quiet` in a subprocess under RLIMIT_AS 2 GB; config and rule
 cases audit sample_bags/clean_grid.bag with `--rules traffic_light` (or the mutated pack),
@@ -294,6 +295,9 @@ def make_rules(i: int, rng: random.Random, folder: Path) -> Case:
     here = folder / f"rules{i:05d}"
     here.mkdir()
     dl, toml = (PACKS / f"{pack}.dl").read_text(), (PACKS / f"{pack}.toml").read_text()
+    # a user's copy borrows the built-in evidence function (as docs/ARCHITECTURE.md says);
+    # unmutated, it loads and runs like the built-in pack
+    toml = toml.replace("builtin_evidence =", "evidence =", 1)
     which = rng.choice(("dl", "toml", "both"))
     detail = [pack, which]
     if which in ("dl", "both"):
@@ -472,6 +476,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--batch", type=int, default=40, help="log cases audited by one process")
     ap.add_argument("--only", type=int, nargs="*", help="run only these case numbers")
+    ap.add_argument("--kinds", nargs="*", choices=sorted(SHARES), help="run only these kinds")
     args = ap.parse_args(argv)
     CACHE.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="fuzz_hostile_") as tmp:
@@ -479,6 +484,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         cases = make_cases(args.seed, args.cases, work)
         if args.only is not None:
             cases = [c for c in cases if c.index in set(args.only)]
+        if args.kinds:
+            cases = [c for c in cases if c.kind in args.kinds]
         logs = [c for c in cases if c.kind == "log"]
         units: list[Callable[[], list[Case]]] = [
             (lambda b=logs[k : k + args.batch]: run_batch(b, work))
