@@ -116,6 +116,7 @@ def _main(argv: list[str] | None) -> int:
     # first: a SIGTERM in the first seconds ends the run like a later one (exit 143, and for
     # `audit run` its run-summary.json); while the parser is built it only sets a flag
     restore = interrupt.install()
+    args: argparse.Namespace | None = None
     try:
         with interrupt.deferred():
             args_list = list(sys.argv[1:] if argv is None else argv)
@@ -131,9 +132,6 @@ def _main(argv: list[str] | None) -> int:
             finally:
                 sys.stdout.flush()  # a closed pipe shows here, for main, not at exit
         if interrupt.requested():
-            on_stop = getattr(args, "on_early_stop", None)  # a command's record of the stop
-            if on_stop is not None:
-                on_stop(args)
             raise KeyboardInterrupt
         code = int(args.func(args))
         sys.stdout.flush()
@@ -144,6 +142,13 @@ def _main(argv: list[str] | None) -> int:
         print(f"audit: error: {for_terminal(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        # a stop the command did not record itself (before the parser was done, or between
+        # there and the command's own handling) is recorded here: `audit run` still leaves
+        # its run-summary.json
+        on_stop = getattr(args, "on_early_stop", None)
+        if on_stop is not None and not getattr(args, "stop_recorded", False):
+            with interrupt.deferred():
+                on_stop(args)
         print(f"audit: {interrupt.describe()}", file=sys.stderr)
         return interrupt.exit_code()
     finally:

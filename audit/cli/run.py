@@ -166,6 +166,7 @@ def run(args: argparse.Namespace) -> int:
         ensure_out(args.out)
     except KeyboardInterrupt:
         stopped_before_the_first_log(args.out, logs, cfg)
+        args.stop_recorded = True
         raise
     progress = Progress(len(logs), args.quiet, args.out)
     try:
@@ -174,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
         # Ctrl-C or a scheduler's SIGTERM: the nightly job still learns what got done
         reason = interrupt.describe()
         write_stopped_summary(args.out, logs, cfg, stop.outcomes, reason, interrupt.exit_code())
+        args.stop_recorded = True
         raise
     except RunStopped as stop:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
