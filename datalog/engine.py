@@ -16,8 +16,13 @@ before these changes, 1.1 s after):
 - **Facts served by resolvers.** Signal facts and answered strata are not asserted into the
   engine (about 10 µs a fact): they sit in `_Table`s that pyDatalog calls through its
   `Python_resolvers` hook for each lookup of that predicate. The tables only look rows up
-  by bound argument; all reasoning stays in the rule text.
-- **Rules parsed once per process**, not once per window (`_rules_base`).
+  by bound argument; all reasoning stays in the rules.
+- **Rules built once per process**, not once per window (`_rules_base`).
+
+Rules never reach pyDatalog as text: its loader (`pyParser.load`) compiles and runs its input
+as Python. The engine's clauses are built from datalog.lint's parse of the program through
+pyEngine (`Var`, `Term_of`, `Literal`, `Clause`, `assert_`), as that loader would have built
+them (tests/test_datalog_engine.py checks both give the same answers).
 - The cyclic garbage collector is off around load and query (2.5 to 3x on this workload).
 
 `Python_resolvers` is one module-level dict of the engine: it is filled per window and
@@ -37,10 +42,10 @@ from functools import lru_cache
 from importlib import metadata
 from typing import Any
 
-from pyDatalog import Logic, pyEngine, pyParser
+from pyDatalog import Logic, pyEngine
 
 from datalog.errors import RuleError
-from datalog.lint import Atom, parse_program, strata
+from datalog.lint import Atom, Comparison, ParsedRule, Term, Var, parse_program, strata
 
 PINNED_VERSION = "0.22.4"
 
@@ -66,6 +71,7 @@ class WindowResult:
 class _Plan:
     """What the rule text says about evaluation order, computed once per program."""
 
+    rules: tuple[ParsedRule, ...]  # the program as parsed by datalog.lint
     stages: tuple[tuple[str, ...], ...]  # derived predicates, lower strata first
     arities: Mapping[str, int]  # every predicate the rules name -> arity
     reads: Mapping[str, frozenset[str]]  # derived predicate -> predicates its bodies read
@@ -108,6 +114,7 @@ def _plan(program: str) -> _Plan:
         arities.update((a.pred, a.arity) for a in atoms)
         reads.setdefault(rule.head.pred, set()).update(a.pred for a in atoms[1:])
     return _Plan(
+        rules=tuple(rules),
         stages=tuple(strata(rules)),
         arities=arities,
         reads={p: frozenset(r) for p, r in reads.items()},
@@ -214,7 +221,7 @@ def _load(
     derived_facts = {n: rows for n, rows in facts.items() if plan.derived(n) and rows}
     if derived_facts:  # facts beside rules change the base's predicates: load afresh
         Logic()
-        _parse(program)
+        _assert_rules(plan.rules)
         for name, rows in derived_facts.items():
             _assert_rows(name, rows)
     else:
@@ -228,22 +235,56 @@ def _load(
     return sum(len(rows) for rows in facts.values())
 
 
-def _parse(program: str) -> None:
-    try:
-        pyParser.load(program, newglobals={})
-    except Exception as err:  # pyDatalog raises bare Exceptions and its own errors
-        raise RuleError(f"pyDatalog rejected the rules: {err}") from err
+# A comparison whose left side is a constant: Python, evaluating pyDatalog's rule text, asked
+# the right side's reflected operator (`3 < X` ran as `X > 3`); the clauses built here keep
+# that order, so the engine sees exactly what its text loader built.
+_REFLECTED = {"<": ">", "<=": ">=", ">": "<", ">=": "<=", "==": "==", "!=": "!="}
+
+
+def _assert_rules(rules: Sequence[ParsedRule]) -> None:
+    """Assert each parsed rule as an engine clause, built term by term through pyEngine.
+
+    This is what pyDatalog's own loader (`pyParser.load`) does once it has compiled and run
+    the rule text as Python; building from datalog.lint's parse tree instead means no pack
+    text reaches anything that compiles or runs code. A variable is one `Var` per name
+    within the program, a constant `Term_of` its value, a negation the `~`-prefixed
+    predicate and a comparison the literal of its operator, as in pyParser."""
+    variables: dict[str, Any] = {}
+
+    def term(t: Term) -> Any:
+        if isinstance(t, Var):
+            var = variables.get(t.name)
+            if var is None:
+                var = variables[t.name] = pyEngine.Var(t.name)
+            return var
+        return pyEngine.Term_of(t)
+
+    def literal(lit: Atom | Comparison, rule: ParsedRule) -> Any:
+        if isinstance(lit, Comparison):
+            lhs, op, rhs = lit.lhs, lit.op, lit.rhs
+            if not isinstance(lhs, Var):
+                if not isinstance(rhs, Var):  # refused by the parser already
+                    raise RuleError(f"comparison of two constants in: {rule.text}")
+                lhs, op, rhs = rhs, _REFLECTED[op], lhs
+            return pyEngine.Literal(op, [term(lhs), term(rhs)])
+        name = f"~{lit.pred}" if lit.negated else lit.pred
+        return pyEngine.Literal(name, [term(a) for a in lit.args])
+
+    for rule in rules:
+        clause = pyEngine.Clause(literal(rule.head, rule), [literal(b, rule) for b in rule.body])
+        if not pyEngine.assert_(clause):
+            raise RuleError(f"pyDatalog rejected the rules: cannot assert {rule.text}")
 
 
 @lru_cache(maxsize=16)
 def _rules_base(program: str) -> Any:
-    """A knowledge base holding only the rules of `program`, parsed once per process.
+    """A knowledge base holding only the rules of `program`, built once per process.
 
     `Logic(base)` installs a shallow copy whose predicates are shared with `base`, so this
     is only sound while no fact is asserted into the copy: signal facts and answered strata
     reach the engine through resolvers instead (about 10 ms of parsing saved per window)."""
     Logic()
-    _parse(program)
+    _assert_rules(_plan(program).rules)
     return Logic(True)
 
 
@@ -296,8 +337,7 @@ def _run_locked(
             }
             t2 = time.perf_counter()
     finally:
-        Logic()  # drop the loaded base so memory is released before the next window
-        pyParser.clear()
+        Logic()  # drop the loaded base (and pyParser's thread state) before the next window
     return WindowResult(answers=answers, load_s=t1 - t0, query_s=t2 - t1, facts=n)
 
 

@@ -132,9 +132,10 @@ def _body_literal(node: ast.expr, at: _Located) -> Literal:
     if isinstance(node, ast.Compare):
         if len(node.ops) != 1 or type(node.ops[0]) not in _OPS:
             raise at.error(f"comparison {ast.unparse(node)!r} must be one of < <= > >= == !=")
-        return Comparison(
-            _OPS[type(node.ops[0])], _term(node.left, at), _term(node.comparators[0], at)
-        )
+        lhs, rhs = _term(node.left, at), _term(node.comparators[0], at)
+        if not (isinstance(lhs, Var) or isinstance(rhs, Var)):
+            raise at.error(f"comparison {ast.unparse(node)!r} compares two constants")
+        return Comparison(_OPS[type(node.ops[0])], lhs, rhs)
     return _atom(node, at)
 
 
@@ -164,11 +165,13 @@ def parse_program(pack: str, where: str, text: str) -> list[ParsedRule]:
 
 
 def render_program(rules: Sequence[ParsedRule]) -> str:
-    """The rules written back from their parse, one per line: the only text any engine sees.
+    """The rules written back from their parse, one per line (`RulePack.program`).
 
-    A pack's own text never reaches pyDatalog's loader (which compiles it as Python): what
-    the statement splitter hid (a `#` line inside a string that closes on the next line) is
-    gone, every name is a plain identifier and every constant an int or a `repr` string."""
+    pyDatalog never sees text at all: datalog.engine parses this again with `parse_program`
+    and builds its clauses from the parse tree. The text is what other readers get (the
+    clingo cross-check in bench/, reports): what the statement splitter hid (a `#` line
+    inside a string that closes on the next line) is gone, every name is a plain identifier
+    and every constant an int or a `repr` string."""
     return "".join(f"{_show(rule.head)} <= {' & '.join(map(_show, rule.body))}\n" for rule in rules)
 
 

@@ -104,7 +104,7 @@ class RulePack:
     name: str
     description: str
     path: Path  # the .dl file
-    program: str  # the parsed rules written back (datalog.lint.render_program): all the engine sees
+    program: str  # the parsed rules written back (datalog.lint.render_program)
     rules: tuple[ParsedRule, ...]
     requires: tuple[str, ...]
     params: Mapping[str, int]

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from importlib import metadata
+from typing import Any
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_rules_facts import LABELS, Facts, frames, green_scene, merge, red_queue_scene
@@ -182,3 +184,61 @@ def test_windows_in_threads_do_not_share_resolvers() -> None:
         results = list(pool.map(window, [0, 10_000, 20_000, 30_000]))
     for first, rows in zip([0, 10_000, 20_000, 30_000], results, strict=True):
         assert rows == [(f, f) for f in range(first + 1, first + 3000, 2)]
+
+
+def test_rules_reach_pyDatalog_as_clauses_never_as_text(monkeypatch: pytest.MonkeyPatch) -> None:
+    """pyDatalog's text loaders, and compiling or running any Python, fail the test: a pack
+    still loads and runs, with the same answers as before (the scene's expected violations)."""
+    import ast
+    import builtins
+
+    from pyDatalog import pyDatalog, pyParser
+
+    from datalog import engine
+
+    def refuse(*_args: object, **_kwargs: object) -> None:
+        raise AssertionError("a text loader or compiler of Python was called")
+
+    real_compile = builtins.compile
+
+    def parse_only(source: Any, filename: Any, mode: str, flags: int = 0, *a: Any, **k: Any) -> Any:
+        if not flags & ast.PyCF_ONLY_AST:  # ast.parse (the linter) stops at a syntax tree
+            refuse()
+        return real_compile(source, filename, mode, flags, *a, **k)
+
+    for module, name in [
+        (pyParser, "load"),
+        (pyParser, "add_program"),
+        (pyParser, "ask"),
+        (pyDatalog, "load"),
+        (pyDatalog, "ask"),
+        (builtins, "exec"),
+        (builtins, "eval"),
+    ]:
+        monkeypatch.setattr(module, name, refuse)
+    monkeypatch.setattr(builtins, "compile", parse_only)
+    engine._plan.cache_clear()  # build this process's rule bases afresh, under the patches
+    engine._rules_base.cache_clear()
+    packs = [load_pack("traffic_light")]
+    result = reason(scene(), packs, frames_per_kb=300)
+    assert len(result.violations()) == 601 - 51 + 351
+    derived = run_window(PROGRAM, {"a": [(1, 7), (2, 8)], "b": [(1,)]}, [("p", 2)])
+    assert derived.answers["p"] == [(2, 8)]  # facts of a derived predicate: a fresh base
+    reflected = run_window("q(F) <= a(F, X) & (3 < X)\n", {"a": [(1, 3), (2, 4)]}, [("q", 1)])
+    assert reflected.answers["q"] == [(2,)]  # a constant on the left: as Python evaluated it
+
+
+@pytest.mark.parametrize("op", ["<", "<=", ">", ">=", "==", "!="])
+def test_built_clauses_answer_like_pyDatalogs_text_loader(op: str) -> None:
+    program = (
+        f"p(F, X) <= a(F, X, S) & (X {op} 5) & ~b(F, 'z')\n"
+        f"q(F, X) <= a(F, X, S) & (5 {op} X) & (S {op} 'm')\n"
+        f"r(F, S) <= a(F, X, S) & a(F, Y, T) & (X {op} Y) & ('m' {op} T) & b(F, -1)\n"
+    )
+    facts: Facts = {
+        "a": [(f, x, s) for f in range(3) for x in (-1, 4, 5, 6) for s in ("a", "m", "z")],
+        "b": [(0, "z"), (1, -1), (2, -1), (2, "y")],
+    }
+    for query in [("p", 2), ("q", 2), ("r", 2)]:
+        mine = run_window(program, facts, [query]).answers[query[0]]
+        assert mine == _unstaged(program, facts, query)

@@ -183,3 +183,9 @@ def test_strata_keep_a_recursive_component_in_one_stage() -> None:
     text = "p(X) <= a(X)\np(X) <= q(X)\nq(X) <= p(X) & b(X)\nr(X) <= q(X) & ~a(X)\n"
     stages = strata(parse_program("p", "p.dl", text))
     assert stages == [("p", "q"), ("r",)]
+
+
+def test_comparison_of_two_constants_is_rejected(tmp_path: Path) -> None:
+    rules = GOOD.replace("(D < {gap_cm})", "(D < {gap_cm}) & (1 < 2)")
+    msg = lint_error(tmp_path, rules)
+    assert "pack user, user.dl line 1" in msg and "compares two constants" in msg
