@@ -93,6 +93,21 @@ def test_obstacle_evidence_counts_only_road_users_leaving_its_lane() -> None:
     trace.obstacle = ob
     # a and b move from lane 1 into the obstacle's lane 0 (keep right), c leaves lane 0
     trace.lane_changes = [(5, "a", 1, 0), (8, "b", 1, 0), (12, "c", 0, 1)]
-    assert _visible_lane_changers(trace, 0, 50) == {"c"}
+    assert _visible_lane_changers(trace, 50) == {"c"}
     trace.lane_changes.append((20, "ego", 0, 1))
-    assert _visible_lane_changers(trace, 0, 50) == {"c", "ego"}
+    assert _visible_lane_changers(trace, 50) == {"c", "ego"}
+
+
+def test_obstacle_evidence_counts_swerves_seen_before_the_stretch_but_not_after_it() -> None:
+    # the obstacle stands still: a swerve the ego saw before the hidden stretch began still
+    # shows where it is; one after the stretch ended (the ego has passed it) does not count
+    ob = Obstacle(1, ObstacleKind.VEHICLE, "e", 0, 100.0, 0.0, 100.0)
+    seen = (SimObject(10, "a", 1, 0.0, 0.0, 0.0, 10.0, 4.5, 1.8, 1.5, "e", 1),)
+    trace = _trace(np.full(60, 100.0), np.full(60, 10.0), GREEN)
+    trace.frames[:] = [
+        dataclasses.replace(f, objects=seen if k < 30 else ()) for k, f in enumerate(trace.frames)
+    ]
+    trace.obstacle = ob
+    trace.lane_changes = [(3, "a", 0, 1), (40, "ego", 0, 1), (55, "b", 0, 1)]
+    assert _visible_lane_changers(trace, 30) == {"a"}
+    assert _visible_lane_changers(trace, 50) == {"a", "ego"}  # b is not in the ego's range

@@ -273,3 +273,35 @@ def test_cli_world_options(tmp_path: Path) -> None:
     assert record["trigger_length_m"] == 2.5 and record["claim_range_m"] == 50.0
     assert record["rate_hz"] == 20 and record["tracker_noise"]["pos_std_m"] == 0.3
     assert not math.isnan(record["step_s"])
+
+
+def test_obstacle_flow_adds_traffic_on_the_obstacle_road_only_when_asked(tmp: Path) -> None:
+    pytest.importorskip("libsumo")
+    from audit.sim.network import build_network
+    from audit.sim.world import run_world
+
+    def flow_ids(rate: float) -> set[str]:
+        cfg = SimConfig(
+            scenario="obstacle",
+            vehicles=10,
+            duration_s=15.0,
+            warmup_s=5.0,
+            seed=3,
+            camera=False,
+            obstacle_flow_per_min=rate,
+        ).validated()
+        work = tmp / f"flow_{rate:g}"
+        work.mkdir()
+        trace = run_world(cfg, build_network(cfg, work), None, work)
+        ob = trace.obstacle
+        assert ob is not None
+        seen = {o.sumo_id for f in trace.frames for o in f.objects if o.sumo_id.startswith("f")}
+        # every one of them entered at the obstacle road's start, so it is seen on that road
+        roads = {o.road for f in trace.frames for o in f.objects if o.sumo_id in seen}
+        assert not seen or ob.edge_id in roads
+        return seen
+
+    assert flow_ids(0.0) == set()
+    assert len(flow_ids(60.0)) >= 5  # 20 entered over 20 s; those near the ego are published
+    with pytest.raises(SimulationError, match="obstacle_flow_per_min"):
+        SimConfig(obstacle_flow_per_min=500.0).validated()

@@ -74,6 +74,13 @@ def setup(p: argparse.ArgumentParser) -> None:
         help="do not leave the obstacle out of /labels/objects",
     )
     p.add_argument(
+        "--obstacle-flow",
+        type=float,
+        default=0.0,
+        help="extra road users per minute entering the obstacle's road at its start, 0..120 "
+        "(default 0: the town's own traffic only)",
+    )
+    p.add_argument(
         "--format", default="bag", help=f"container: {', '.join(CONTAINERS)} (default bag)"
     )
     p.add_argument("--out", type=Path, default=Path("sim.bag"), help="output bag path")
@@ -173,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
         evidence_fraction=args.evidence_fraction,
         obstacle=args.obstacle,
         obstacle_missing=not args.keep_obstacle_label,
+        obstacle_flow_per_min=args.obstacle_flow,
         out=args.out,
         container=args.format,
         image_width=width,

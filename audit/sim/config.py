@@ -202,6 +202,9 @@ class SimConfig:
     evidence_fraction: float = 0.7  # share of flips placed where behaviour contradicts them
     obstacle: str = ObstacleKind.VEHICLE.value
     obstacle_missing: bool = True  # leave the obstacle out of /labels/objects while in range
+    # extra road users per minute entering the obstacle's edge at its start (0: none, the town's
+    # own traffic only)
+    obstacle_flow_per_min: float = 0.0
     out: Path = Path("sim.bag")
     container: str = Container.BAG.value
     image_width: int = 256
@@ -249,6 +252,10 @@ class SimConfig:
             raise SimulationError(f"duration_s: must be within 1..3600 s, got {self.duration_s}")
         if self.flip_rate_per_min < 0:
             raise SimulationError(f"flip_rate_per_min: must be >= 0, got {self.flip_rate_per_min}")
+        if not 0.0 <= self.obstacle_flow_per_min <= 120.0:
+            raise SimulationError(
+                f"obstacle_flow_per_min: must be within 0..120, got {self.obstacle_flow_per_min}"
+            )
         if not 0.0 <= self.evidence_fraction <= 1.0:
             raise SimulationError(
                 f"evidence_fraction: must be within 0..1, got {self.evidence_fraction}"

@@ -251,7 +251,7 @@ def inject(trace: Trace, cfg: SimConfig) -> Labels:
         # hidden exactly while the obstacle is published (within the ego's object range)
         hidden = np.array([any(o.injected for o in f.objects) for f in trace.frames], dtype=bool)
         for a, b in _true_runs(hidden):
-            changers = _visible_lane_changers(trace, a, b)
+            changers = _visible_lane_changers(trace, b)
             ob = trace.obstacle
             injections.append(
                 Injection(
@@ -280,13 +280,16 @@ def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def _visible_lane_changers(trace: Trace, a: int, b: int) -> set[str]:
+def _visible_lane_changers(trace: Trace, b: int) -> set[str]:
     """Road users that left the obstacle's lane upstream of it (within 200 m: the trace's
-    lane_changes) during frames [a, b), each the ego or within its object range then."""
+    lane_changes) before frame `b` (the end of the stretch it is hidden in), each the ego or
+    within its object range then. The obstacle stands still for the whole drive, so a swerve
+    the ego saw before the stretch began is evidence for the whole stretch; one after it is
+    not (the ego has passed)."""
     out: set[str] = set()
     lane = trace.obstacle.lane if trace.obstacle is not None else -1
     for frame, vid, from_lane, _to in trace.lane_changes:
-        if not a <= frame < b or from_lane != lane:
+        if frame >= b or from_lane != lane:
             continue
         visible = vid == "ego" or any(o.sumo_id == vid for o in trace.frames[frame].objects)
         if visible:

@@ -40,6 +40,7 @@ WORLD_AXES: tuple[str, ...] = (
     "yellow_s",
     "tracker_noise",
     "step_s",
+    "obstacle_flow_per_min",
 )
 
 
@@ -77,6 +78,8 @@ def randomized(cfg: SimConfig) -> SimConfig:
             latency_frames=int(rng.integers(0, 3)),
         )
     rate = int(rng.choice(RATES_HZ))
+    # drawn last, so the draws above stay those of logs randomized before it was added
+    flow = _u(rng, 0.0, 24.0)
     return dataclasses.replace(
         cfg,
         light_layout=layout,
@@ -90,6 +93,7 @@ def randomized(cfg: SimConfig) -> SimConfig:
         yellow_s=round(float(rng.uniform(2.0, 4.0)) * 2) / 2,
         tracker_noise=noise,
         step_s=1.0 / rate,
+        obstacle_flow_per_min=flow,
     )
 
 

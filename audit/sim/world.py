@@ -374,14 +374,18 @@ class _World:
         return abs(_wrap(yb - ya))
 
     # ---- routes ----
-    def _route(self, start: str, min_len_m: float) -> list[str]:
-        """A connected route from `start` at least `min_len_m` long (chained random trips)."""
+    def _route(
+        self, start: str, min_len_m: float, rng: np.random.Generator | None = None
+    ) -> list[str]:
+        """A connected route from `start` at least `min_len_m` long (chained random trips,
+        drawn from `rng`, the world's own generator by default)."""
+        rng = self.rng if rng is None else rng
         route = [start]
         length = self.edge_len[start]
         for _ in range(12):
             if length >= min_len_m:
                 break
-            target = self.edges[int(self.rng.integers(len(self.edges)))]
+            target = self.edges[int(rng.integers(len(self.edges)))]
             found = self.ts.simulation.findRoute(route[-1], target).edges
             if len(found) < 2:
                 continue
@@ -412,6 +416,35 @@ class _World:
                 depart=f"{depart:.1f}",
                 departPos="random",
                 departLane="best",
+                departSpeed="max",
+            )
+
+    def add_obstacle_flow(self) -> None:
+        """`obstacle_flow_per_min` extra road users entering the obstacle's edge at its start,
+        spread over the warm-up and the drive, on random lanes: the busy road a real blocked
+        lane lies on. Drawn from a generator of their own, so a world without them (the
+        default, 0) is the same as before the option existed."""
+        rate = self.cfg.obstacle_flow_per_min
+        if self.obstacle is None or rate <= 0:
+            return
+        rng = np.random.default_rng([self.cfg.seed, 19])
+        span_s = self.cfg.warmup_s + self.cfg.duration_s
+        edge = self.obstacle.edge_id
+        shares = np.array([t[5] for t in VEHICLE_TYPES])
+        for k in range(round(rate * span_s / 60.0)):
+            vid = f"f{k:04d}"
+            self.ts.route.add(f"r_{vid}", self._route(edge, 400.0, rng))
+            if self.fleet:
+                vtype = self.fleet[int(rng.integers(len(self.fleet)))].type_id
+            else:
+                vtype = VEHICLE_TYPES[int(rng.choice(len(VEHICLE_TYPES), p=shares))][0]
+            self.ts.vehicle.add(
+                vid,
+                f"r_{vid}",
+                typeID=vtype,
+                depart=f"{rng.uniform(0.0, span_s):.1f}",
+                departPos="base",
+                departLane="random",
                 departSpeed="max",
             )
 
@@ -698,6 +731,7 @@ def run_world(
         world.start()
         world.add_obstacle()
         world.add_background()
+        world.add_obstacle_flow()
         frames = world.record()
     except SimulationError:
         raise
