@@ -29,6 +29,13 @@ Seeds (declared on 2026-12-17, before this matrix was first run or anything tune
   `matrix3` and `random3` had been scored once and `matrix3`'s misses were about to be
   diagnosed): seeds 8001-8005 / 8101-8102 in every cell, and randomized seeds 9001-9010 /
   9101-9104; scored once, at the end of that work.
+- `matrix5` and `random5` (declared on 2026-12-21, before any log of them was simulated, when
+  `matrix4`'s three cells under the bar (drivers=krauss, ego_style=cautious, rate=20hz) were
+  about to be diagnosed): 10 intersection logs per cell (seeds 10001-10010) and 10 obstacle
+  logs per cell (the same seeds, with `--obstacle-flow 12`: a busy road, so that most cells
+  hold several evidenced obstacle misses), clean seeds 10101-10102; randomized seeds
+  11001-11010 / 11101-11104 (the randomized world draws its own obstacle flow, 0-24 per
+  minute). Scored once, at the end of that work.
 
 Per cell and pack: errors, errors with evidence (simulator truth, never the rules), findings,
 tp, fp, fn, excused, incident precision and recall (evidence), the share of errors with
@@ -90,8 +97,12 @@ SEEDS = {
     "random3": {"errors": range(7001, 7011), "clean": range(7101, 7105)},
     "matrix4": {"errors": range(8001, 8006), "clean": range(8101, 8103)},
     "random4": {"errors": range(9001, 9011), "clean": range(9101, 9105)},
+    "matrix5": {"errors": range(10001, 10011), "clean": range(10101, 10103)},
+    "random5": {"errors": range(11001, 11011), "clean": range(11101, 11105)},
 }
-RANDOMIZED = ("random", "random2", "random3", "random4")
+# extra `audit simulate` arguments of a set's obstacle logs (sets before matrix5: none)
+OBSTACLE_EXTRA = {"matrix5": ["--obstacle-flow", "12"]}
+RANDOMIZED = ("random", "random2", "random3", "random4", "random5")
 INTERSECTION = ["--scenario", "intersection", "--network", "grid", "--vehicles", "100"]
 OBSTACLE = ["--scenario", "obstacle", "--obstacle", "vehicle", "--vehicles", "100"]
 CLEAN = ["--flip-rate", "0", "--keep-obstacle-label"]
@@ -108,15 +119,18 @@ def cells() -> dict[str, list[str]]:
     return out
 
 
-def logs_of(cell_args: list[str], seeds: dict[str, range], randomize: bool) -> dict[str, list[str]]:
+def logs_of(
+    cell_args: list[str], seeds: dict[str, range], randomize: bool, obstacle_extra: list[str]
+) -> dict[str, list[str]]:
     """log name -> full `audit simulate` arguments for one cell."""
     extra = [*cell_args, *(["--randomize"] if randomize else [])]
+    obstacle = [*OBSTACLE, *obstacle_extra]
     out: dict[str, list[str]] = {}
     for s in seeds["errors"]:
         out[f"tl_{s}"] = [*INTERSECTION, "--seed", str(s), *extra, *COMMON]
-        out[f"ob_{s}"] = [*OBSTACLE, "--seed", str(s), *extra, *COMMON]
+        out[f"ob_{s}"] = [*obstacle, "--seed", str(s), *extra, *COMMON]
     for i, s in enumerate(seeds["clean"]):
-        scenario = INTERSECTION if i % 2 == 0 else OBSTACLE
+        scenario = INTERSECTION if i % 2 == 0 else obstacle
         out[f"clean_{s}"] = [*scenario, "--seed", str(s), *CLEAN, *extra, *COMMON]
     return out
 
@@ -217,7 +231,7 @@ def main() -> None:
     for name, extra in chosen.items():
         folder = args.out / args.set / name.replace("=", "-")
         folder.mkdir(parents=True, exist_ok=True)
-        logs = logs_of(extra, seeds, randomize=args.set in RANDOMIZED)
+        logs = logs_of(extra, seeds, args.set in RANDOMIZED, OBSTACLE_EXTRA.get(args.set, []))
         with ThreadPoolExecutor(args.jobs) as pool:
             runs = [pool.submit(simulate, folder, log, log_args) for log, log_args in logs.items()]
             bags = [b for b in (r.result() for r in runs) if b]
