@@ -296,3 +296,33 @@ def test_speeding_up_under_the_red_is_not_being_held_by_it(turn: str) -> None:
     else:
         assert held == set()
         assert found and found <= set(range(at))
+
+
+def test_braking_up_to_the_turn_and_speeding_up_after_it_is_held_by_the_red() -> None:
+    # 14.8 m/s; the red shows 29 m before the line (stopping takes 3.8 m/s^2, more than a
+    # comfortable 3.0), the ego brakes at 4.5 m/s^2 for 0.6 s, the claim turns green at its
+    # slowest and it speeds up again at once (drivers=krauss, tl_8004 of matrix4, frame 224).
+    # Braking up to the turn is braking, though the 0.3 s after it shows the speed rising
+    x, v, out, turn = 20.0, 14.8, [], -1
+    red_from = -1
+    for k in range(N):
+        out.append(x)
+        d = STOP_LINE_X_M - x
+        if red_from < 0 and d <= 29.0:
+            red_from = k
+        if red_from >= 0 and k < red_from + 6:
+            v -= 0.45
+        elif red_from >= 0:
+            turn = red_from + 6 if turn < 0 else turn
+            v = min(v + 0.15, 14.8)
+        x += v * 0.1
+    claims = light_claims(N, "red")
+    claims.loc[claims["frame"] >= turn, "state"] = "green"
+    claims = claims[claims["frame"] >= red_from]  # the claim begins 29 m out
+    facts = _facts(Scene(np.array(out), np.zeros(N), light_claims={LABELS: claims}).tables())
+    held = {int(r[0]) for r in facts["claim_turns_in_time"]}
+    found = {v.frame for v in reason(facts, [load_pack("traffic_light")]).violations()}
+    assert found == set()
+    assert {
+        f for f in range(red_from, turn) if f in {int(r[0]) for r in facts["ego_proceeds"]}
+    } <= held

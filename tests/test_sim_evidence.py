@@ -111,3 +111,30 @@ def test_obstacle_evidence_counts_swerves_seen_before_the_stretch_but_not_after_
     trace.lane_changes = [(3, "a", 0, 1), (40, "ego", 0, 1), (55, "b", 0, 1)]
     assert _visible_lane_changers(trace, 30) == {"a"}
     assert _visible_lane_changers(trace, 50) == {"a", "ego"}  # b is not in the ego's range
+
+
+def test_a_green_flip_in_mid_approach_gives_the_ego_a_reaction_time() -> None:
+    # 10 m/s from 40 m; the claim already showed this light green when the flip to red begins
+    # 15 m later (25 m out), as in matrix4's ego_style=cautious tl_8004 at frame 112
+    d, v = _drive(40.0, 10.0)
+    trace = _trace(d, v, GREEN)
+    crossings = crossing_frames(trace)
+    # braking at once, 10^2 / 50 = 2.0 m/s^2 would stop it; after a reaction time (10 m
+    # further) 10^2 / 30 = 3.3: a cautious ego (3.5 m/s^2) could still stop then. 1 s later
+    # (15 m out) it has not braked: what a driver who saw the red a moment ago does too
+    assert not flip_evidence(trace, crossings, 15, 25, 3.5)
+    # 2 s: 5 m out at 10 m/s a second after it could have reacted: it went on
+    assert flip_evidence(trace, crossings, 15, 35, 3.5)
+    # 26 m out at 13 m/s, stopping after a reaction (13 m) takes 13^2 / 26 = 6.5 m/s^2:
+    # a red that appears there without a yellow cannot be obeyed
+    d, v = _drive(52.0, 13.0)
+    trace = _trace(d, v, GREEN)
+    assert not flip_evidence(trace, crossing_frames(trace), 20, 40, DECEL)
+
+
+def test_a_light_first_claimed_red_was_seen_on_the_way_in() -> None:
+    # the claim begins with the flip (the ego enters the light's claim range 29 m out at 13 m/s,
+    # as in the sample town_grid_100): no reaction time is given, 13^2 / 58 = 2.9 m/s^2 stops it
+    d, v = _drive(29.0, 13.0)
+    trace = _trace(d, v, GREEN)
+    assert flip_evidence(trace, crossing_frames(trace), 0, 20, DECEL)

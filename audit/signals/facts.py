@@ -266,12 +266,18 @@ def _braking(ego: _Ego, period_s: float) -> np.ndarray:
 
 
 def _decelerating(ego: _Ego, period_s: float) -> np.ndarray:
-    """Per frame: the ego slows at STOPPING_MIN_DECEL_MPS2 or more over the next DECEL_WINDOW_S
-    (braking now, however briefly: `_braking` asks it of the next second)."""
+    """Per frame: the ego slows at STOPPING_MIN_DECEL_MPS2 or more over the DECEL_WINDOW_S up to
+    the frame or over the one after it (braking now, however briefly: `_braking` asks it of the
+    next second). Both: an ego braking up to a frame where the claim then turns green speeds up
+    again right after it, and was braking all the same."""
     n = len(ego.speed_mps)
-    ahead = np.minimum(np.arange(n) + max(frames_for(DECEL_WINDOW_S, period_s), 1), n - 1)
-    span_s = np.maximum(ahead - np.arange(n), 1) * period_s
-    out: np.ndarray = ego.speed_mps - ego.speed_mps[ahead] >= STOPPING_MIN_DECEL_MPS2 * span_s
+    frames = np.arange(n)
+    w = max(frames_for(DECEL_WINDOW_S, period_s), 1)
+    ahead, behind = np.minimum(frames + w, n - 1), np.maximum(frames - w, 0)
+    v = ego.speed_mps
+    slows_next = v - v[ahead] >= STOPPING_MIN_DECEL_MPS2 * np.maximum(ahead - frames, 1) * period_s
+    slowed = v[behind] - v >= STOPPING_MIN_DECEL_MPS2 * np.maximum(frames - behind, 1) * period_s
+    out: np.ndarray = slows_next | slowed
     return out
 
 

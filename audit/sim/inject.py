@@ -10,14 +10,20 @@ it is within range of the ego. `evidence` in the manifest is defined from simula
   (`REACTION_S`) and the ego stands (< 0.5 m/s) within 30 m of the stop line on every frame of
   it: a driver shown green for longer than it takes to react would have moved;
 - flip of a true green (claimed red): when the flip begins the ego could still stop before
-  that light's line at its own vType's braking `a` (`v^2 / 2d <= a`), and during the flip it
+  that light's line at its own vType's braking `a` (`v^2 / 2a <= d`), and during the flip it
   crosses the line at >= 2 m/s, or comes so near it that fast (>= 2 m/s) that it no longer
-  could (`v^2 / 2d > a`): it went on under a red it had room to stop for. A crossing after
+  could (`v^2 / 2d > a`): it went on under a red it had room to stop for. Where the flip
+  replaces a green the claim already showed for that light (a change in mid-approach, not the
+  claim's first frame), the ego is given a reaction time `t` (`REACTION_S`) to answer it: it
+  must have been able to stop after reacting (`v t + v^2 / 2a <= d`), and coming too near
+  counts only from `t` into the flip. Not braking within a reaction time of a change is what a
+  driver who saw it does too; a light first claimed red is one the driver saw on its way in,
+  long before the claim began. A crossing after
   the claim has turned back to green, by an ego that could still stop when it turned, is what
   a driver shown that claim does;
 - obstacle miss: at least two road users (the ego included) left the obstacle's lane within
-  200 m upstream of it during the miss, while within the ego's object range (a change into
-  its lane, or between two other lanes, avoids nothing).
+  200 m upstream of it before the miss ended, while within the ego's object range (a change
+  into its lane, or between two other lanes, avoids nothing).
 
 These rest on simulator truth and the physics of the ego's own driving, never on the auditor's
 rules or their thresholds. Flips are placed with the looser test used before 2026-12-20
@@ -120,20 +126,30 @@ def flip_evidence(
         )
     if not (f0.has_light and math.isfinite(f0.stop_dist_m)):
         return False
-    if _cannot_stop(f0, decel_mps2):
+    # a red that replaces a green the ego was already shown is a change it needs a reaction
+    # time to answer; a red shown from the claim's first frame is a light it saw on its way in
+    prev = trace.frames[start - 1] if start > 0 else None
+    changed = prev is not None and prev.has_light and prev.light_id == f0.light_id
+    reaction_s = REACTION_S if changed else 0.0
+    if _cannot_stop(f0, decel_mps2, reaction_s):
         return False  # a red that begins here cannot be obeyed: going on contradicts nothing
+    react = round(reaction_s / step_s)
     for k, f in enumerate(frames, start):
         if crossings.get(k) == f0.light_id:
             return True
+        if k - start < react:
+            continue  # not braking yet is what a driver who has seen the red does meanwhile
         same_light = f.has_light and f.light_id == f0.light_id
         if same_light and f.ego_speed_mps >= CROSS_SPEED_MPS and _cannot_stop(f, decel_mps2):
             return True
     return False
 
 
-def _cannot_stop(f: Frame, decel_mps2: float) -> bool:
-    """The ego can no longer stop before the line at decel_mps2 (or is past it)."""
-    d = f.stop_dist_m
+def _cannot_stop(f: Frame, decel_mps2: float, reaction_s: float = 0.0) -> bool:
+    """The ego can no longer stop before the line at decel_mps2 (or is past it), braking at
+    once or, with `reaction_s`, after reacting that long at its speed (the stopping distance
+    v t + v^2 / 2a of the ITE formula)."""
+    d = f.stop_dist_m - f.ego_speed_mps * reaction_s
     return d <= 0.0 or f.ego_speed_mps**2 / (2.0 * d) > decel_mps2
 
 
