@@ -7,8 +7,10 @@ Each cell of the matrix changes one axis of `audit simulate`'s world (docs/simul
 the baseline (`lane_box` 30 m, SUMO's default drivers, 85 % cars, the default ego, the default
 light program, clean objects, 10 Hz) and holds:
 
-- 5 intersection logs (grid, 100 vehicles, 60 s; label flips) for the traffic_light pack,
-- 5 obstacle logs (60 s; the obstacle left out of the labels) for the obstacle pack,
+- 5 intersection logs (grid, 100 vehicles, 60 s; label flips) for the traffic_light pack
+  (10 from `matrix5` on),
+- 5 obstacle logs (60 s; the obstacle left out of the labels) for the obstacle pack (10 from
+  `matrix5` on, on a busier road: `--obstacle-flow 12`),
 - 2 clean logs (no flip; the obstacle labelled), which must give zero findings.
 
 Seeds (declared on 2026-12-17, before this matrix was first run or anything tuned on it):
