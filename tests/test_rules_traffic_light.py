@@ -189,6 +189,15 @@ def test_ego_braking_to_a_stand_first_at_the_line_infers_red(pack: RulePack) -> 
     assert {s for v in result.violations() for s in v.support} == {("red_stopping", 5)}
 
 
+def test_a_green_claim_about_to_turn_yellow_is_an_exception_to_stopping(pack: RulePack) -> None:
+    """The ego brakes for the light's yellow (random5 tl_11001, frame 515): the green frames
+    within the settle time before the claimed yellow are not contradicted by the braking."""
+    facts = merge(
+        stopping_scene(), {"claim_light_soon": [(f, LABELS, "yellow") for f in frames(75, 79)]}
+    )
+    assert fired(pack, facts) == {GREEN: set(frames(70, 74))}
+
+
 def test_stopping_short_of_the_line_or_behind_a_lead_is_no_evidence(pack: RulePack) -> None:
     assert fired(pack, stopping_scene(gap_cm=2500)) == {}
     facts = merge(stopping_scene(), {"lead_proceeds": [(f, 8, 500) for f in frames(70, 79)]})

@@ -270,6 +270,23 @@ def test_a_flickering_claim_is_not_a_turning_light() -> None:
     assert _facts(scene)["claim_light_soon"] == []
 
 
+def test_a_green_cut_short_by_a_wrong_red_still_turns_yellow() -> None:
+    """Green, a wrong red (frames 100-119), green again for 0.5 s, then a lasting yellow: the
+    short green's frames see the yellow coming (random5 tl_11001); the short green itself is
+    no turn to green from the red (it does not last)."""
+    claims = light_claims(N, "green")
+    claims.loc[claims["frame"].between(100, 119), "state"] = "red"
+    claims.loc[claims["frame"] >= 125, "state"] = "yellow"
+    scene = Scene(
+        profile_x(N, 20.0, 10.0), np.zeros(N), light_claims={"/labels/traffic_light": claims}
+    )
+    soon = sorted(_facts(scene)["claim_light_soon"])
+    assert [r for r in soon if r[2] == "yellow"] == [
+        (f, "/labels/traffic_light", "yellow") for f in range(120, 125)
+    ]
+    assert [r for r in soon if r[2] == "green"] == []
+
+
 def test_a_short_first_claim_on_entering_the_light_can_still_turn() -> None:
     """Red for 3 frames as the ego comes in reach of the light, then a lasting green."""
     has = np.arange(N) >= 100

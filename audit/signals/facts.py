@@ -393,7 +393,8 @@ def _ego_stopping(
     known on the frames facts were built for).
 
     Braking at F is required (speed falls by at least `STOPPING_MIN_DECEL_MPS2` over the next
-    second): a car cruising on green towards a light that will turn is not stopping yet.
+    second, and already over the DECEL_WINDOW_S around F): a car cruising on green towards a
+    light that will turn is not stopping yet, though its speed falls within the next second.
     """
     n = len(ego.speed_mps)
     frames = np.arange(n)
@@ -413,7 +414,7 @@ def _ego_stopping(
         # the stop line is not crossed on the way: the stand lies no further than the line
         travelled = ego.s_m[at] - ego.s_m
         ok &= travelled <= dist + STOP_LINE_OVERSHOOT_M
-    ok &= _braking(ego, period_s) & ~held_ahead[at]
+    ok &= _braking(ego, period_s) & _decelerating(ego, period_s) & ~held_ahead[at]
     pick = selected & ok
     return _rows(np.flatnonzero(pick), _cm_array(gap[pick]))
 
@@ -651,7 +652,8 @@ def _claim_light(tables: LogTables, selected: np.ndarray) -> list[Row]:
 
 def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold: int) -> list[Row]:
     """(F, S, State): within `ahead` frames after F the claim of S changes to State, and
-    keeps it for at least `hold` frames."""
+    keeps it for at least `hold` frames; F's own claim is steady (it lasts `hold` frames, or is
+    the first since the ego came into the light's reach), except before a yellow."""
     n = len(selected)
     out: set[Row] = set()
     for source, claims in tables.light_claims.items():
@@ -676,8 +678,10 @@ def _claim_light_soon(tables: LogTables, selected: np.ndarray, ahead: int, hold:
             pad = min(d, n)  # a log shorter than `ahead` frames: no frame has a later one
             later = np.r_[state[d:], np.full(pad, "", dtype=object)]
             lasting = np.r_[run_len[d:], np.zeros(pad, dtype=np.int64)] >= hold
-            change = selected & steady & (state != "") & (later != "") & (later != state)
-            change &= lasting
+            change = selected & (state != "") & (later != "") & (later != state) & lasting
+            # a lasting yellow is the light changing, whatever the claim showed just before it
+            # (a green cut short by a wrong red is still the green that turns yellow)
+            change &= steady | (later == LightState.YELLOW.value)
             out.update(
                 (int(fr), str(source), str(st))
                 for fr, st in zip(np.flatnonzero(change), later[change])
