@@ -38,6 +38,9 @@ Seeds (declared on 2026-12-17, before this matrix was first run or anything tune
   hold several evidenced obstacle misses), clean seeds 10101-10102; randomized seeds
   11001-11010 / 11101-11104 (the randomized world draws its own obstacle flow, 0-24 per
   minute). Scored once, at the end of that work.
+- `random6` (declared on 2026-12-21 before any of its logs was simulated, when `random5` had
+  been scored once and its two false findings were about to be fixed): randomized seeds
+  12001-12010 / 12101-12104. Scored once, with the final code of that session.
 
 Per cell and pack: errors, errors with evidence (simulator truth, never the rules), findings,
 tp, fp, fn, excused, incident precision and recall (evidence), the share of errors with
@@ -101,10 +104,11 @@ SEEDS = {
     "random4": {"errors": range(9001, 9011), "clean": range(9101, 9105)},
     "matrix5": {"errors": range(10001, 10011), "clean": range(10101, 10103)},
     "random5": {"errors": range(11001, 11011), "clean": range(11101, 11105)},
+    "random6": {"errors": range(12001, 12011), "clean": range(12101, 12105)},
 }
 # extra `audit simulate` arguments of a set's obstacle logs (sets before matrix5: none)
 OBSTACLE_EXTRA = {"matrix5": ["--obstacle-flow", "12"]}
-RANDOMIZED = ("random", "random2", "random3", "random4", "random5")
+RANDOMIZED = ("random", "random2", "random3", "random4", "random5", "random6")
 INTERSECTION = ["--scenario", "intersection", "--network", "grid", "--vehicles", "100"]
 OBSTACLE = ["--scenario", "obstacle", "--obstacle", "vehicle", "--vehicles", "100"]
 CLEAN = ["--flip-rate", "0", "--keep-obstacle-label"]
