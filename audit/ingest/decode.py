@@ -64,17 +64,22 @@ class OdometryAcc:
         self.stamps.append(stamp_ns(msg, receive_ns))
 
     def columns(self) -> dict[str, np.ndarray]:
-        a = np.asarray(self.vals, dtype=np.float64).reshape(-1, 9)
-        return {
-            "stamp_ns": _i(self.stamps),
-            "x_m": a[:, 0],
-            "y_m": a[:, 1],
-            "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
-            "speed_mps": _norm(a[:, 6:9]),
-        }
+        return odometry_columns(_i(self.stamps), np.asarray(self.vals, dtype=np.float64))
 
     def __len__(self) -> int:
         return len(self.stamps)
+
+
+def odometry_columns(stamps: np.ndarray, vals: np.ndarray) -> dict[str, np.ndarray]:
+    """`vals`: per message x, y, the quaternion (x, y, z, w), the twist's linear x, y, z."""
+    a = vals.reshape(-1, 9)
+    return {
+        "stamp_ns": stamps,
+        "x_m": a[:, 0],
+        "y_m": a[:, 1],
+        "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
+        "speed_mps": _norm(a[:, 6:9]),
+    }
 
 
 @dataclass
@@ -122,21 +127,33 @@ class ObjectAcc:
         return len(self.stamps)
 
     def arrays(self) -> ObjectArrays:
-        counts = _i(self.counts)
-        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-        ints = np.asarray(self.ints, dtype=np.int64).reshape(-1, 2)
-        a = np.asarray(self.vals, dtype=np.float64).reshape(-1, 11)
-        rows = {
-            "track_id": ints[:, 0],
-            "classification": ints[:, 1],
-            "x_m": a[:, 0],
-            "y_m": a[:, 1],
-            "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
-            "speed_mps": _norm(a[:, 6:9]),
-            "length_m": a[:, 9],
-            "width_m": a[:, 10],
-        }
-        return ObjectArrays(_i(self.stamps), starts[: len(counts)], counts, rows)
+        return object_arrays(
+            _i(self.stamps),
+            _i(self.counts),
+            np.asarray(self.ints, dtype=np.int64),
+            np.asarray(self.vals, dtype=np.float64),
+        )
+
+
+def object_arrays(
+    stamps: np.ndarray, counts: np.ndarray, ints: np.ndarray, vals: np.ndarray
+) -> ObjectArrays:
+    """Per message its stamp and object count; per object `ints` (id, classification) and
+    `vals` (x, y, the quaternion, the twist's linear x, y, z, box length and width)."""
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+    ints = ints.reshape(-1, 2)
+    a = vals.reshape(-1, 11)
+    rows = {
+        "track_id": ints[:, 0],
+        "classification": ints[:, 1],
+        "x_m": a[:, 0],
+        "y_m": a[:, 1],
+        "yaw_rad": yaw_from_quaternion(a[:, 2], a[:, 3], a[:, 4], a[:, 5]),
+        "speed_mps": _norm(a[:, 6:9]),
+        "length_m": a[:, 9],
+        "width_m": a[:, 10],
+    }
+    return ObjectArrays(stamps, starts[: len(counts)], counts, rows)
 
 
 @dataclass
@@ -168,6 +185,22 @@ class LightClaimAcc:
             "state": np.asarray(self.state, dtype=object),
             "confidence": _f(self.confidence),
         }
+
+
+def light_claim_columns(
+    stamps: np.ndarray, has: np.ndarray, light_id: np.ndarray, state: np.ndarray, conf: np.ndarray
+) -> dict[str, np.ndarray]:
+    """`LightClaimAcc.columns` from the raw fields of many messages (`state`: message codes)."""
+    has = has != 0
+    codes, inverse = np.unique(state, return_inverse=True)
+    names = np.asarray([LightState.from_msg(int(c)).value for c in codes], dtype=object)
+    return {
+        "stamp_ns": stamps,
+        "has_light": has,
+        "light_id": np.where(has, light_id, 0).astype(np.int64),
+        "state": names[inverse.reshape(-1)] if len(codes) else np.zeros(0, dtype=object),
+        "confidence": conf.astype(np.float64),
+    }
 
 
 @dataclass
@@ -264,22 +297,26 @@ class ImageAcc:
     refused_why: str = ""  # the first refused image's size, said in the log's warnings
 
     def add(self, msg: Any, receive_ns: int) -> None:
-        data = bytes(msg.data)
         if self.compressed:
-            enc = "png" if "png" in str(msg.format).lower() else "jpeg"
-            size = (0, 0)  # a compressed image's size is its first decoded one's
-            declared = header_size(data)
-            # only a PNG or JPEG whose header is read reaches the decoder (which takes any
-            # format it knows by its content, with sizes no one checked)
-            refused = image_size_error(*declared) if declared != (0, 0) else "no PNG or JPEG header"
-        else:
-            enc = str(msg.encoding).lower()
-            if enc not in RAW_ENCODINGS:
-                raise ValueError(
-                    f"image encoding {enc!r} not supported ({', '.join(RAW_ENCODINGS)})"
-                )
-            size = (int(msg.width), int(msg.height))
-            refused = image_size_error(*size)
+            self.add_compressed(bytes(msg.data), str(msg.format), stamp_ns(msg, receive_ns))
+            return
+        enc = str(msg.encoding).lower()
+        if enc not in RAW_ENCODINGS:
+            raise ValueError(f"image encoding {enc!r} not supported ({', '.join(RAW_ENCODINGS)})")
+        size = (int(msg.width), int(msg.height))
+        self._keep(bytes(msg.data), enc, size, stamp_ns(msg, receive_ns), image_size_error(*size))
+
+    def add_compressed(self, data: bytes, fmt: str, stamp: int) -> None:
+        """A CompressedImage's payload, its `format` and its stamp (header or receive time)."""
+        enc = "png" if "png" in fmt.lower() else "jpeg"
+        declared = header_size(data)
+        # only a PNG or JPEG whose header is read reaches the decoder (which takes any
+        # format it knows by its content, with sizes no one checked)
+        refused = image_size_error(*declared) if declared != (0, 0) else "no PNG or JPEG header"
+        # a compressed image's size is its first decoded one's
+        self._keep(data, enc, (0, 0), stamp, refused)
+
+    def _keep(self, data: bytes, enc: str, size: tuple[int, int], stamp: int, refused: str) -> None:
         if refused:  # refused by its size, before anything is allocated or decoded for it
             self.refused += 1
             self.refused_why = self.refused_why or refused
@@ -291,7 +328,7 @@ class ImageAcc:
             self.skipped += 1
             return
         self.payloads.append(data)
-        self.stamps.append(stamp_ns(msg, receive_ns))
+        self.stamps.append(stamp)
 
     def __len__(self) -> int:
         return len(self.stamps)

@@ -13,9 +13,10 @@ import pandas as pd
 
 from audit.errors import IngestError
 from audit.ingest import decode as dec
+from audit.ingest import fastimages, fastobjects
 from audit.ingest.align import carried_forward, expand_rows, nearest_within, unmatched
-from audit.ingest.container import Channel, Container, TopicError, brief
-from audit.ingest.fastobjects import FastObjectAcc, fast_layout
+from audit.ingest.batch import FIXED_KINDS, BatchAcc, FixedAcc
+from audit.ingest.container import Channel, Container, Decode, TopicError, brief
 from audit.ingest.formats import open_container
 from audit.ingest.geometry import (
     approximate_junctions,
@@ -72,6 +73,7 @@ class _Read:
     present: bool
     acc: Any = None
     failed: int = 0
+    slow: int = -1  # messages a batch decoder left to rosbags (-1: no batch decoder)
     error: str = ""
 
     @property
@@ -81,6 +83,14 @@ class _Read:
     @property
     def usable(self) -> bool:
         return self.present and self.messages > 0 and not self.error
+
+    @property
+    def slow_path(self) -> int:
+        """Messages of a hot topic decoded one by one (all of them without a batch decoder)."""
+        if self.slow >= 0:
+            return self.slow
+        hot = ROLE_TYPES[self.role] in (ODOMETRY, OBJECT_ARRAY, LIGHT_CLAIM, fastimages.TYPE)
+        return self.messages + self.failed if hot else 0
 
 
 def normalise_type(msgtype: str) -> str:
@@ -128,9 +138,7 @@ def _read(
         raise IngestError(_missing_ego(path, ego_topic, channels))
     total = sum(channels[t].msgcount for t in set(names.values()) if t in channels)
     ticker = _Ticker(progress, total)
-    reads: dict[Role, _Read] = {}
-    for role in Role:
-        reads[role] = _read_role(container, channels, role, names[role], ticker)
+    reads = {role: _read_role(container, channels, role, names[role], ticker) for role in Role}
     ticker.finish()
     ego_read = reads[Role.EGO_ODOMETRY]
     if not ego_read.usable:
@@ -182,9 +190,11 @@ class _Ticker:
 
 def _new_acc(role: Role, channel: Channel, container: Container) -> Any:
     kind = ROLE_TYPES[role]
+    batch = _batch_acc(kind, channel, container)
+    if batch is not None:
+        return batch
     if kind == OBJECT_ARRAY:
-        layout = fast_layout(container, channel.topic)
-        return FastObjectAcc(layout) if layout is not None else dec.ObjectAcc()
+        return dec.ObjectAcc()
     factories: dict[str, Callable[[], Any]] = {
         ODOMETRY: dec.OdometryAcc,
         LIGHT_CLAIM: dec.LightClaimAcc,
@@ -198,9 +208,31 @@ def _new_acc(role: Role, channel: Channel, container: Container) -> Any:
     return factories[kind]()
 
 
-def _read_role(
-    container: Container, channels: Mapping[str, Channel], role: Role, topic: str, ticker: _Ticker
+def _batch_acc(
+    kind: str, channel: Channel, container: Container
+) -> BatchAcc | fastimages.FastImageAcc | None:
+    """The batch decoder of a hot topic whose connections share one definition that has
+    every field the role reads; None: every message goes through rosbags."""
+    if kind not in (OBJECT_ARRAY, fastimages.TYPE) and kind not in FIXED_KINDS:
+        return None
+    store = fastobjects.fast_layout(container, channel.topic)
+    if store is None:
+        return None
+    if kind == fastimages.TYPE:
+        ok = fastimages.fits(store.fielddefs)
+        return fastimages.FastImageAcc(store, container.ros1) if ok else None
+    if kind == OBJECT_ARRAY:
+        if not fastobjects.fits(store.fielddefs):
+            return None
+        return fastobjects.ObjectsAcc(store, container.ros1)
+    fixed = FIXED_KINDS[kind]
+    return FixedAcc(store, container.ros1, fixed) if fixed.fits(store.fielddefs) else None
+
+
+def _prepare(
+    container: Container, channels: Mapping[str, Channel], role: Role, topic: str
 ) -> _Read:
+    """A role's read before its messages: absent, of the wrong type, or with its decoder."""
     channel = channels.get(topic)
     if channel is None:
         return _Read(role, topic, present=False)
@@ -211,33 +243,78 @@ def _read_role(
     result = _Read(role, topic, True)
     try:
         result.acc = _new_acc(role, channel, container)
-        _fill(container, result, ticker)
     except TopicError as err:
         result.error = str(err)
     return result
 
 
-def _fill(container: Container, result: _Read, ticker: _Ticker) -> None:
-    first_failure = ""
-    acc = result.acc
-    raw_add = getattr(acc, "add_raw", None)
-    for ns, _msgtype, decode, raw in container.messages(result.topic):
-        ticker.tick()
+def _read_role(
+    container: Container, channels: Mapping[str, Channel], role: Role, topic: str, ticker: _Ticker
+) -> _Read:
+    result = _prepare(container, channels, role, topic)
+    if result.acc is None or result.error:
+        return result
+    feed = _Feed(result, ticker)
+    try:
+        for ns, _msgtype, decode, raw in container.messages(result.topic):
+            if not feed(ns, decode, raw):
+                break
+    except TopicError as err:
+        feed.end(err)
+        return result
+    feed.end(None)
+    return result
+
+
+class _Feed:
+    """One role's messages into its accumulator: a message that does not decode costs that
+    message only; a decoded one that does not fit the role ends the role with an error."""
+
+    def __init__(self, result: _Read, ticker: _Ticker) -> None:
+        self.result = result
+        self.ticker = ticker
+        self.acc = result.acc
+        self.batch = isinstance(self.acc, (BatchAcc, fastimages.FastImageAcc))
+        self.first_failure = ""
+        self.stopped = False
+
+    def __call__(self, ns: int, decode: Decode, raw: bytes) -> bool:
+        """False: the role takes no more messages."""
+        self.ticker.tick()
+        if self.batch:
+            # its definition has every field of the role, so every decoded message fits
+            self.acc.push(raw, ns, decode)
+            return True
         try:
-            if raw_add is not None and raw_add(raw, ns, container.ros1):
-                continue
             msg = decode(raw)
         except Exception as err:  # a message that does not decode costs that message only
-            result.failed += 1
-            first_failure = first_failure or brief(err)
-            continue
+            self.result.failed += 1
+            self.first_failure = self.first_failure or brief(err)
+            return True
         try:
-            acc.add(msg, ns)
+            self.acc.add(msg, ns)
         except (AttributeError, TypeError, ValueError) as err:
-            result.error = f"messages do not fit role {result.role.value}: {brief(err)}"
+            self.result.error = f"messages do not fit role {self.result.role.value}: {brief(err)}"
+            self.stopped = True
+            return False
+        return True
+
+    def end(self, error: TopicError | None) -> None:
+        """The topic ended (`error`: cut by it; the messages before it are kept)."""
+        r = self.result
+        if self.batch:
+            self.acc.flush()
+            r.failed, r.slow, self.first_failure = (
+                self.acc.failed,
+                self.acc.slow,
+                self.acc.first_failure,
+            )
+        if self.stopped:
             return
-    if result.failed and not len(acc):
-        result.error = f"all {result.failed} messages failed to decode ({first_failure})"
+        if error is not None:
+            r.error = str(error)
+        elif r.failed and not len(self.acc):
+            r.error = f"all {r.failed} messages failed to decode ({self.first_failure})"
 
 
 # --- assembling the tables ----------------------------------------------------------------
@@ -325,6 +402,7 @@ def _coverage(r: _Read, matched: int, unmatched_n: int) -> RoleCoverage:
         matched_frames=matched,
         unmatched=unmatched_n,
         error=r.error,
+        slow_path=r.slow_path,
     )
 
 
@@ -490,25 +568,52 @@ def _status(r: _Read, frame_ns: np.ndarray, cov: dict[Role, RoleCoverage]) -> pd
     msg_ns = np.asarray(acc.stamps, dtype=np.int64)
     choice = carried_forward(frame_ns, msg_ns)
     cov[r.role] = _coverage(r, int((choice >= 0).sum()), unmatched(choice, len(msg_ns)))
-    # a status message carries only the lights that changed: fold them into full states
+    # a status message carries only the lights that changed: fold them into full states,
+    # lights in the order they first appear (a dict's order), each carried forward
     order = np.argsort(msg_ns, kind="stable")
-    full: list[dict[int, str]] = []
-    state: dict[int, str] = {}
-    for i in order:
-        state = {**state, **acc.states[i]}
-        full.append(state)
+    column: dict[int, int] = {}  # light id -> its column, in order of first appearance
+    names: dict[str, int] = {}  # state -> its code
+    entries: list[tuple[int, int, int]] = []  # (position in time order, column, state code)
+    for k, i in enumerate(order.tolist()):
+        for light_id, st in acc.states[i].items():
+            entries.append(
+                (k, column.setdefault(light_id, len(column)), names.setdefault(st, len(names)))
+            )
+    seen = np.zeros(len(order), dtype=np.int64)  # lights seen up to each message
+    states = np.full((len(order), len(column)), -1, dtype=np.int64)
+    if entries:
+        e = np.asarray(entries, dtype=np.int64)
+        states[e[:, 0], e[:, 1]] = e[:, 2]
+        np.maximum.at(seen, e[:, 0], e[:, 1] + 1)
+        seen = np.maximum.accumulate(seen)
+        # carry each light's last state forward over the messages that leave it out
+        rows = np.where(states >= 0, np.arange(len(order))[:, None], -1)
+        states = np.take_along_axis(states, np.maximum.accumulate(rows, axis=0).clip(0), axis=0)
     order_pos = np.empty(len(msg_ns), dtype=np.int64)
     order_pos[order] = np.arange(len(msg_ns))
-    frames: list[int] = []
-    ids: list[int] = []
-    states: list[str] = []
-    for f in np.flatnonzero(choice >= 0):
-        for light_id, st in full[order_pos[choice[f]]].items():
-            frames.append(int(f))
-            ids.append(light_id)
-            states.append(st)
-    df = pd.DataFrame({"frame": frames, "light_id": ids, "state": states})
+    frames = np.flatnonzero(choice >= 0)
+    at = order_pos[choice[frames]]
+    n = seen[at]
+    light_col = _ranges_from_zero(n)
+    at_row = np.repeat(at, n)
+    ids = np.asarray(list(column), dtype=np.int64)
+    state_names = np.asarray(list(names), dtype=object)
+    df = pd.DataFrame(
+        {
+            "frame": np.repeat(frames, n).astype(np.int64),
+            "light_id": ids[light_col] if len(ids) else np.zeros(0, dtype=np.int64),
+            "state": state_names[states[at_row, light_col]] if len(ids) else np.zeros(0, object),
+        }
+    )
     return df.astype(LIGHT_STATUS_COLUMNS)
+
+
+def _ranges_from_zero(counts: np.ndarray) -> np.ndarray:
+    """0 .. counts[k] - 1 for every k, concatenated."""
+    ends = np.cumsum(counts)
+    out: np.ndarray = np.arange(int(ends[-1]) if len(ends) else 0, dtype=np.int64)
+    out -= np.repeat(ends - counts, counts)
+    return out
 
 
 def _camera(

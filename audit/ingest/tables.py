@@ -129,6 +129,10 @@ class RoleCoverage:
     matched_frames: int = 0  # frames that found a message within the tolerance
     unmatched: int = 0  # messages that matched no frame (counted, never dropped silently)
     error: str = ""  # why the topic was lost, if it was
+    # messages of a hot topic (odometry, object arrays, light claims, compressed images) that
+    # rosbags decoded one by one: no batch template fit them (another layout, big-endian CDR,
+    # damage), or the topic's connections have several definitions
+    slow_path: int = 0
 
     @property
     def usable(self) -> bool:

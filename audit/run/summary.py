@@ -48,6 +48,7 @@ def _coverage(tables: LogTables) -> dict[str, Any]:
             "matched_frames": cov.matched_frames,
             "unmatched": cov.unmatched,
             "error": cov.error,
+            "slow_path": cov.slow_path,  # hot-topic messages rosbags decoded one by one
         }
     # the front camera is one role in two forms: either serves it
     pair = (Role.CAMERA.value, Role.CAMERA_COMPRESSED.value)
