@@ -270,13 +270,24 @@ class StatusAcc:
     states: list[dict[int, str]] = field(default_factory=list)
 
     def add(self, msg: Any, receive_ns: int) -> None:
-        self.states.append(
-            {int(s.id): LightState.from_msg(int(s.state)).value for s in msg.traffic_lights}
-        )
+        self.states.append({int(s.id): _state_name(int(s.state)) for s in msg.traffic_lights})
         self.stamps.append(stamp_ns(msg, receive_ns))
 
     def __len__(self) -> int:
         return len(self.stamps)
+
+
+_STATE_NAMES: dict[int, str] = {}
+
+
+def _state_name(code: int) -> str:
+    """`LightState.from_msg(code).value`, remembered (a status list names every light)."""
+    name = _STATE_NAMES.get(code)
+    if name is None:
+        name = LightState.from_msg(code).value
+        if len(_STATE_NAMES) < 1024:  # a hostile definition's codes stay unremembered
+            _STATE_NAMES[code] = name
+    return name
 
 
 RAW_ENCODINGS = ("bgr8", "bgra8", "rgb8")

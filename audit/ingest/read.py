@@ -571,24 +571,27 @@ def _status(r: _Read, frame_ns: np.ndarray, cov: dict[Role, RoleCoverage]) -> pd
     # a status message carries only the lights that changed: fold them into full states,
     # lights in the order they first appear (a dict's order), each carried forward
     order = np.argsort(msg_ns, kind="stable")
-    column: dict[int, int] = {}  # light id -> its column, in order of first appearance
-    names: dict[str, int] = {}  # state -> its code
-    entries: list[tuple[int, int, int]] = []  # (position in time order, column, state code)
-    for k, i in enumerate(order.tolist()):
-        for light_id, st in acc.states[i].items():
-            entries.append(
-                (k, column.setdefault(light_id, len(column)), names.setdefault(st, len(names)))
-            )
+    dicts = [acc.states[i] for i in order.tolist()]
+    sizes = np.fromiter(map(len, dicts), dtype=np.int64, count=len(dicts))
+    ids = np.asarray([light_id for d in dicts for light_id in d], dtype=np.int64)
+    codes: dict[str, int] = {}  # state -> its code, in order of first appearance
+    state_of = np.asarray([codes.setdefault(st, len(codes)) for d in dicts for st in d.values()])
+    known, first = np.unique(ids, return_index=True)
+    rank = np.empty(len(known), dtype=np.int64)  # a light's column: its first appearance
+    rank[np.argsort(first, kind="stable")] = np.arange(len(known))
+    col = rank[np.searchsorted(known, ids)] if len(ids) else np.zeros(0, dtype=np.int64)
+    at_msg = np.repeat(np.arange(len(dicts), dtype=np.int64), sizes)
     seen = np.zeros(len(order), dtype=np.int64)  # lights seen up to each message
-    states = np.full((len(order), len(column)), -1, dtype=np.int64)
-    if entries:
-        e = np.asarray(entries, dtype=np.int64)
-        states[e[:, 0], e[:, 1]] = e[:, 2]
-        np.maximum.at(seen, e[:, 0], e[:, 1] + 1)
+    states = np.full((len(order), len(known)), -1, dtype=np.int64)
+    if len(ids):
+        states[at_msg, col] = state_of
+        np.maximum.at(seen, at_msg, col + 1)
         seen = np.maximum.accumulate(seen)
         # carry each light's last state forward over the messages that leave it out
         rows = np.where(states >= 0, np.arange(len(order))[:, None], -1)
         states = np.take_along_axis(states, np.maximum.accumulate(rows, axis=0).clip(0), axis=0)
+    light_ids = np.empty(len(known), dtype=np.int64)  # per column
+    light_ids[rank] = known
     order_pos = np.empty(len(msg_ns), dtype=np.int64)
     order_pos[order] = np.arange(len(msg_ns))
     frames = np.flatnonzero(choice >= 0)
@@ -596,13 +599,14 @@ def _status(r: _Read, frame_ns: np.ndarray, cov: dict[Role, RoleCoverage]) -> pd
     n = seen[at]
     light_col = _ranges_from_zero(n)
     at_row = np.repeat(at, n)
-    ids = np.asarray(list(column), dtype=np.int64)
-    state_names = np.asarray(list(names), dtype=object)
+    state_names = np.asarray(list(codes), dtype=object)
     df = pd.DataFrame(
         {
             "frame": np.repeat(frames, n).astype(np.int64),
-            "light_id": ids[light_col] if len(ids) else np.zeros(0, dtype=np.int64),
-            "state": state_names[states[at_row, light_col]] if len(ids) else np.zeros(0, object),
+            "light_id": light_ids[light_col],
+            "state": state_names[states[at_row, light_col]]
+            if len(codes)
+            else light_col.astype(object),
         }
     )
     return df.astype(LIGHT_STATUS_COLUMNS)
