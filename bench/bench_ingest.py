@@ -200,6 +200,12 @@ def one_log(path: Path, repeat: int, workers: int) -> dict[str, Any]:
         ingest_s.append(s)
         ingest_cpu.append(CPU["read_log"])
         role_s.append(per_role)
+        print(  # as it goes, on stderr: a run cut short still says what it measured
+            f"{path.name}: raw read {raw_s[-1]:.2f} s ({raw_cpu[-1]:.2f} s CPU), read_log "
+            f"{s:.2f} s ({ingest_cpu[-1]:.2f} s CPU)",
+            file=sys.stderr,
+            flush=True,
+        )
     topic_raw = {
         t: statistics.median(raw_read_topic(path, t) for _ in range(repeat)) for t in topics
     }
@@ -210,6 +216,7 @@ def one_log(path: Path, repeat: int, workers: int) -> dict[str, Any]:
             total, laps = end_to_end(path, workers, peaks)
             totals.append(total)
             laps_runs.append(laps)
+            print(f"{path.name}: end to end {total:.2f} s {laps}", file=sys.stderr, flush=True)
     stages = {k: statistics.median(run[k] for run in laps_runs) for k in laps_runs[0]}
     return {
         "log": str(path),
@@ -313,7 +320,7 @@ def main() -> None:
         out = subprocess.run(
             [sys.executable, __file__, "--one", str(log), "--repeat", str(args.repeat),
              "--workers", str(args.workers)],
-            check=True, capture_output=True, text=True,
+            check=True, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         results.append(json.loads(out.stdout.strip().splitlines()[-1]))
         show(results[-1])
