@@ -10,8 +10,12 @@ pyDatalog is pure Python under the GIL, and its state is per thread anyway).
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
 import signal
+import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -143,9 +147,22 @@ def _worker_signals() -> None:
     would print a traceback per worker, and dying on the spot (SIG_DFL) can leave the pool's
     task-queue lock held, on which the parent's `terminate` then waits forever. SystemExit
     unwinds the lock and prints nothing. Ctrl-C, which reaches every process of the terminal's
-    group, is the parent's to act on: it ends the pool."""
+    group, is the parent's to act on: it ends the pool.
+
+    A worker also ends when the process that made its pool (`_parent`, set before the fork)
+    dies, kill -9 included, where nobody is left to end the pool: Linux sends it SIGTERM then
+    (PR_SET_PDEATHSIG), elsewhere a thread looks for the parent every ORPHAN_POLL_S; a parent
+    already gone by the time this runs ends it at once."""
     signal.signal(signal.SIGTERM, _exit_quietly)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = _parent
+    if parent is None:  # not forked by _run_all
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+        return
+    if not _ask_parent_death_signal():
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # it died before the signal was asked for
+        os._exit(128 + signal.SIGTERM)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # blocked since the fork
 
 
@@ -156,16 +173,42 @@ def _worker_signals() -> None:
 # parent as soon as the pool is whole, inside the `with` that ends it.
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
+_parent: int | None = None  # the process that forks the pool; a worker inherits it
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+ORPHAN_POLL_S = 1.0  # where there is no parent-death signal: how often the parent is looked for
+
 
 def _exit_quietly(signum: int, frame: object) -> None:
+    if _parent is not None and os.getppid() != _parent:
+        # orphaned: no pool is left to hand out work or take an answer, and a worker writes
+        # nothing, so there is nothing to unwind (a queue lock it holds dies with it)
+        os._exit(128 + signum)
     raise SystemExit(128 + signum)
+
+
+def _ask_parent_death_signal() -> bool:
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (AttributeError, OSError):
+        return False
+    return bool(prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0)
+
+
+def _watch_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL_S)
+    os.kill(os.getpid(), signal.SIGTERM)
 
 
 def _run_all(tasks: list[Task], workers: int) -> list[WindowResult]:
     if workers <= 1 or len(tasks) <= 1:
         return [_run_task(t) for t in tasks]
+    global _parent
     ctx = multiprocessing.get_context("fork")
     _FORKED_TASKS[:] = tasks
+    _parent = os.getpid()
     mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
     try:
         try:

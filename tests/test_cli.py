@@ -427,9 +427,11 @@ def test_a_forked_reasoning_worker_ends_quietly_on_sigterm() -> None:
     # a scheduler signals the whole group: a worker must unwind (SystemExit releases the pool's
     # queue lock, on which terminate() would otherwise hang), not die mid-lock (-15), nor
     # raise the CLI's KeyboardInterrupt with a traceback (exit code 1)
+    import importlib
     import multiprocessing
     import time
 
+    importlib.import_module("datalog.reason")  # imported here: the child's import took 1.5 s
     proc = multiprocessing.get_context("fork").Process(target=_reasoning_worker_that_waits)
     proc.start()
     time.sleep(0.5)

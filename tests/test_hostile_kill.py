@@ -198,3 +198,53 @@ def test_no_worker_outlives_a_killed_jobs_run(two_logs: list[Path], tmp_path: Pa
         assert kill_parent_of_jobs_run(two_logs, out) == [], f"attempt {attempt}"
         # the workers unwound their logs: no temporary is left behind either
         assert not list(out.glob(".*.tmp-*"))
+
+
+# --- a --workers 2 run whose parent is killed while its pool reasons -------------------------
+
+
+def kill_parent_of_workers_run(log: Path, out: Path, config: Path) -> tuple[list[int], list[int]]:
+    """Start `audit LOG --workers 2`, SIGKILL it once its two forked reasoning workers run;
+    return the pids it had started and those still alive 5 s later."""
+    parent = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "audit",
+            str(log),
+            "--workers",
+            "2",
+            "--out",
+            str(out),
+            "--config",
+            str(config),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        _wait_for(lambda: sum(_alive(p) for p in _children(parent.pid)) >= 2, 60)
+        time.sleep(0.3)  # the workers are in their windows
+        started = [p for p in _children(parent.pid) if _alive(p)]
+    finally:
+        parent.kill()
+        parent.wait()
+    deadline = time.monotonic() + 5.0
+    while time.monotonic() < deadline and any(_alive(p) for p in started):
+        time.sleep(0.1)
+    survivors = [p for p in started if _alive(p)]
+    for pid in survivors:  # leave nothing behind a failed test
+        os.kill(pid, signal.SIGKILL)
+    return started, survivors
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_no_reasoning_worker_outlives_a_killed_workers_run(tmp_path: Path) -> None:
+    # once here (each try audits up to the reasoning); 20 in a row: bench/stress_interrupt.py
+    # --kill-parent workers
+    config = tmp_path / "small.toml"
+    config.write_text("frames_per_kb = 5\n")  # many windows: the pool outlasts the kill
+    started, survivors = kill_parent_of_workers_run(SAMPLE, tmp_path / "out", config)
+    assert len(started) >= 2, "killed before the pool ran"
+    assert survivors == []  # the old workers stayed, waiting on their task queue
