@@ -47,6 +47,14 @@ class AlignConfig:
 
 
 @dataclass(frozen=True)
+class IngestConfig:
+    # What one log's audit may add to its process's resident memory, from the start of its
+    # ingest to its findings (audit.ingest.budget.memory_budget); over it, that log fails
+    # with one line and the run goes on. 0: no limit. The largest logs measured take 700 MB.
+    max_memory_mb: int = 4096
+
+
+@dataclass(frozen=True)
 class SignalConfig:
     """Thresholds of the vectorised signal layer (geometry, speeds, look-ahead)."""
 
@@ -187,6 +195,7 @@ class ReportConfig:
 class AuditConfig:
     topics: Mapping[Role, str] = field(default_factory=lambda: dict(DEFAULT_TOPICS))
     align: AlignConfig = field(default_factory=AlignConfig)
+    ingest: IngestConfig = field(default_factory=IngestConfig)
     signals: SignalConfig = field(default_factory=SignalConfig)
     clusters: ClusterConfig = field(default_factory=ClusterConfig)
     rules: tuple[str, ...] = ("traffic_light", "obstacle")
@@ -203,6 +212,7 @@ class AuditConfig:
 
 _SECTIONS: dict[str, type] = {
     "align": AlignConfig,
+    "ingest": IngestConfig,
     "signals": SignalConfig,
     "clusters": ClusterConfig,
     "invoke": InvokeConfig,
@@ -232,6 +242,7 @@ _RANGES = {
 # at least 0. A negative tolerance or picture count would silently match or show nothing.
 _AT_LEAST: dict[tuple[str, str], float] = {
     ("align", "tolerance_ms"): 0.0,
+    ("ingest", "max_memory_mb"): 0,
     ("clusters", "window_s"): 0.0,
     ("clusters", "step_s"): 0.0,
     ("clusters", "eps_m"): 0.0,
@@ -249,6 +260,7 @@ _INFINITE_OK = {("invoke", "static_threshold")}  # inf: never invoke, -inf: ever
 MAX_SECONDS = 3600.0  # any duration (`*_s`): an hour
 _AT_MOST: dict[tuple[str, str], float] = {
     ("align", "tolerance_ms"): 60_000.0,
+    ("ingest", "max_memory_mb"): 1 << 24,  # 16 TiB
     ("clusters", "window_s"): MAX_SECONDS,
     ("clusters", "step_s"): MAX_SECONDS,
     ("clusters", "eps_m"): 1000.0,

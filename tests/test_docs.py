@@ -89,7 +89,7 @@ def test_config_doc_parses_and_covers_every_key() -> None:
     data = tomllib.loads(block.group(1))
     cfg = config_from_mapping(data, where="docs/config.md")
     defaults = AuditConfig()
-    for section in ("align", "signals", "clusters", "invoke", "perception", "report"):
+    for section in ("align", "ingest", "signals", "clusters", "invoke", "perception", "report"):
         documented = set(data[section])
         known = {f.name for f in dataclasses.fields(getattr(defaults, section))}
         assert documented == known, f"[{section}] documented {documented ^ known} differ"

@@ -6,11 +6,12 @@ weighed before it is decoded (audit/ingest/budget.py).
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 from bagfactory import BagSpec, RawTopic, write_bag
-from hostile import OBJECTS, assert_partial, good_log, run_cli
+from hostile import OBJECTS, assert_failed_alone, assert_partial, good_log, run_cli
 
 from audit.ingest import budget
 from audit.ingest.container import TopicError
@@ -126,3 +127,100 @@ def test_connections_share_a_definition_and_are_priced_together(tmp_path: Path) 
             list(container.messages("/apart"))
     finally:
         container.close()
+
+
+# --- [ingest] max_memory_mb: what one log's audit may add to the process's memory -----------
+
+
+def _grow(mb: int, chunk_mb: int = 8) -> list[bytearray]:
+    held = []
+    for _ in range(mb // chunk_mb):
+        held.append(bytearray(chunk_mb << 20))  # zeroed: the pages are resident
+        time.sleep(0.005)
+    return held
+
+
+def test_the_memory_watch_stops_a_log_over_its_budget(tmp_path: Path) -> None:
+    watch = budget.MemoryWatch(tmp_path / "big.bag", 64)
+    t0 = time.perf_counter()
+    with pytest.raises(budget.OverBudget), watch:
+        _grow(4000)  # 4 GB if nothing stopped it
+    assert watch.fired and 64 <= watch.peak_mb < 1000
+    assert time.perf_counter() - t0 < 10
+    assert "big.bag: the log's audit took more than 64 MB" in watch.error()
+    assert "[ingest] max_memory_mb" in watch.error()
+    time.sleep(0.2)  # nothing lands after the `with`
+
+
+def test_a_firing_swallowed_inside_the_log_still_fails_it(tmp_path: Path) -> None:
+    # ingest turns a broken topic's exception into a warning; the watch's is no Exception,
+    # and leaving the `with` raises it again however the log's code dealt with it
+    watch = budget.MemoryWatch(tmp_path / "big.bag", 32)
+    swallowed = []
+    with pytest.raises(budget.OverBudget), watch:
+        try:
+            _grow(4000)
+        except BaseException as err:  # what no code of the project does: still not enough
+            swallowed.append(type(err).__name__)
+    assert swallowed == ["OverBudget"]
+
+
+def test_within_its_budget_or_unlimited_a_log_is_not_stopped(tmp_path: Path) -> None:
+    for limit, grown in ((512, 64), (0, 128)):
+        watch = budget.MemoryWatch(tmp_path / "ok.bag", limit)
+        with watch:
+            held = _grow(grown)
+            time.sleep(0.2)
+        del held
+        assert not watch.fired
+    time.sleep(0.2)
+
+
+def test_a_stop_of_the_run_wins_over_the_budget(tmp_path: Path) -> None:
+    watch = budget.MemoryWatch(tmp_path / "big.bag", 16)
+    with pytest.raises(KeyboardInterrupt), watch:
+        try:
+            _grow(4000)
+        except budget.OverBudget:
+            raise KeyboardInterrupt from None  # Ctrl-C while the log unwound
+
+
+# Inside the CLI: the log named "hungry" takes 40 MB more every 10 ms as its ingest starts
+# (20 GB if nothing stopped it), injected into the CLI and every --jobs worker by a
+# sitecustomize on PYTHONPATH
+_HUNGRY = """
+import time
+import audit.run.pipeline as pipeline
+
+_read_log = pipeline.read_log
+
+
+def _hungry(path, *args, **kwargs):
+    if path.stem == "hungry":
+        held = []
+        for _ in range(500):
+            held.append(bytearray(40 << 20))
+            time.sleep(0.01)
+    return _read_log(path, *args, **kwargs)
+
+
+pipeline.read_log = _hungry
+"""
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_log_over_its_memory_budget_fails_alone(tmp_path: Path, jobs: int) -> None:
+    hook = tmp_path / "hook"
+    hook.mkdir()
+    (hook / "sitecustomize.py").write_text(_HUNGRY, encoding="utf-8")
+    config = tmp_path / "budget.toml"
+    config.write_text("[ingest]\nmax_memory_mb = 300\n")
+    bad = write_bag(tmp_path / "hungry.bag", BagSpec(frames=30, objects=OBJECTS))
+    good = good_log(tmp_path)
+    args = [str(bad), str(good), "--config", str(config), "--jobs", str(jobs)]
+    run = run_cli(args, tmp_path / "out", hook=hook)  # under the 2 GB address-space limit
+    entry = assert_failed_alone(run, bad, good, "MemoryBudgetError")
+    (line,) = run.error_lines()
+    assert "took more than 300 MB of memory ([ingest] max_memory_mb)" in line, line
+    assert "traceback" not in entry and not (tmp_path / "out" / "hungry").exists()
+    assert run.peak_rss_mb < 1500 and run.seconds < 60

@@ -19,6 +19,7 @@ from typing import Any, Protocol
 from audit.atomic import write_text_atomic
 from audit.config import AuditConfig
 from audit.errors import IngestError, RunInterrupted, RunStopped, one_line_errors
+from audit.ingest.budget import MemoryWatch, OverBudget
 from audit.ingest.container import brief
 from audit.run import pipeline
 from audit.run.pipeline import AuditResult, Progress, write_options
@@ -155,10 +156,14 @@ def audit_and_write(
         from perception import set_threads
 
         set_threads(torch_threads)
+    watch = MemoryWatch(path, cfg.ingest.max_memory_mb)
     try:
-        # looked up on the module: a test replaces it there
-        result = pipeline.audit_bag(path, cfg, progress, bag_name=name)
+        with watch:  # [ingest] max_memory_mb: over it, this log fails alone
+            # looked up on the module: a test replaces it there
+            result = pipeline.audit_bag(path, cfg, progress, bag_name=name)
         written = write_reports(out, result.report, options=write_options(cfg))
+    except OverBudget:
+        return BagOutcome(path, None, error=watch.error(), error_type="MemoryBudgetError")
     except Exception as err:
         if isinstance(err, one_line_errors()) and not isinstance(err, IngestError | ReportError):
             raise
