@@ -2,12 +2,18 @@
 cases find no traceback, hang or memory blow-up).
 
     python bench/fuzz_hostile.py [--seed 13] [--cases 1000] [--jobs 2] [--batch 40]
+                                 [--in-process 25] [--kinds log config rules] [--only I ...]
 
 Every case is generated from the seed and its number (`random.Random(f"{seed}:{i}")`), so a run
 is repeatable and one case can be rebuilt alone (`--only I`):
 
-- log: a copy of a sample log (sample_bags/*.bag, *.mcap) with one to three mutations:
-  truncated at a random offset, random bytes flipped, a range zeroed, a chunk duplicated;
+- log: a copy of a seed log with one to three mutations: truncated at a random offset,
+  random bytes flipped, a range zeroed, a chunk duplicated. The seeds are the sample logs
+  (sample_bags/*.bag, *.mcap) and logs written once by tests/bagfactory.py into
+  bench/.cache/fuzz_hostile/seeds/ (deterministic: the same spec every time): rosbag2 folders
+  with a `.db3` and with a `.mcap` data file, a bare `.db3`, and a ROS1 bag with a jpeg
+  camera (the --perception batches' frames). A rosbag2 folder case mutates its data file, its
+  metadata.yaml (as text) or both;
 - config: a TOML file of random keys of the real config sections (and the top-level keys,
   rule-pack parameters, unknown keys) with hostile values: huge, negative, NaN, infinities,
   wrong types, control characters, long strings; now and then the TOML text itself mutated;
@@ -16,16 +22,22 @@ is repeatable and one case can be rebuilt alone (`--only I`):
   `--rules PATH.dl` (the copy borrows the built-in evidence function, `[pack] evidence`, so an
   unmutated copy runs as the built-in pack does).
 
-Each run is `python -m audit ... --quiet` in a subprocess under RLIMIT_AS 2 GB; config and rule
-cases audit sample_bags/clean_grid.bag with `--rules traffic_light` (or the mutated pack),
-log cases are audited `--batch` at a time (one process start, a per-log outcome each: the run
-goes on past a failed log) with `--rules traffic_light`. A case is recorded with its exit code,
-seconds (a log's own seconds from run-summary.json), the process's peak RSS (os.wait4),
-whether stderr has "Traceback" (the terminal), whether the log's outcome carried a traceback
-file (an unexpected exception that the per-log isolation caught: a bug to look at), and
-whether it hung (60 s a case; a batch gets 60 s plus 60 s a log). The table goes to stdout,
-one row a case to bench/.cache/fuzz_hostile/cases.csv; the failing cases' inputs are kept
-under bench/.cache/fuzz_hostile/keep/.
+Every process runs under RLIMIT_AS 2 GB. Config and rule cases audit sample_bags/clean_grid.bag
+with `--rules traffic_light` (or the mutated pack) through `audit.cli.main`, `--in-process` of
+them one after another in one process (a fresh interpreter's imports cost more than the case;
+a case that hangs or kills its process is recorded as such and the rest go on in a new one).
+Log cases are audited by `python -m audit ... --quiet`, `--batch` logs a process (a per-log
+outcome each: the run goes on past a failed log), with `--rules traffic_light`; a batch is
+run plainly, with `--perception` (the offline traffic-light model on every camera frame) or
+with `--jobs 2` (the logs audited two at a time in worker processes), chosen from the seed
+(MODES). A case is recorded with its exit code, seconds (a log's own seconds from
+run-summary.json), the process's peak RSS (os.wait4, its --jobs workers included; for an
+in-process case the process's peak so far), whether stderr has "Traceback" (the terminal),
+whether the log's outcome carried a traceback file (an unexpected exception that the per-log
+isolation caught: a bug to look at), and whether it hung (60 s a case; a
+batch gets 60 s plus 60 s a log). The table goes to stdout, one row a case to
+bench/.cache/fuzz_hostile/cases.csv; the failing cases' inputs are kept under
+bench/.cache/fuzz_hostile/keep/.
 """
 
 from __future__ import annotations
@@ -53,6 +65,15 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 CACHE = ROOT / "bench" / ".cache" / "fuzz_hostile"
 SAMPLES = sorted(p for p in (ROOT / "sample_bags").iterdir() if p.suffix in (".bag", ".mcap"))
+SEEDS = CACHE / "seeds"
+# the seeds tests/bagfactory.py writes: name -> (form, camera)
+GENERATED = {
+    "r2_db3": ("rosbag2", "jpeg"),
+    "r2_mcap": ("rosbag2-mcap", "png"),
+    "bare.db3": ("db3", None),
+    "camera.bag": ("ros1", "jpeg"),
+}
+MODES = {"plain": 0.5, "perception": 0.25, "jobs2": 0.25}  # how a batch of log cases is run
 PACKS = ROOT / "datalog" / "packs"
 CONFIG_LOG = ROOT / "sample_bags" / "clean_grid.bag"
 ADDRESS_SPACE_BYTES = 2 << 30
@@ -66,6 +87,7 @@ class Case:
     kind: str
     detail: str
     path: Path  # the mutated log, config or .dl
+    mode: str = "plain"  # how its run was made (a log batch: MODES)
     code: int = -1
     seconds: float = math.nan  # the case's own (a log's from run-summary.json, where it has one)
     process_seconds: float = math.nan  # the process that ran it (a batch's for a log)
@@ -109,8 +131,60 @@ def _mutate_bytes(data: bytearray, rng: random.Random) -> list[str]:
     return done
 
 
-def make_log(i: int, rng: random.Random, folder: Path) -> Case:
-    src = rng.choice(SAMPLES)
+def make_seeds() -> list[Path]:
+    """The seed logs: the samples and the generated ones (written once, then reused)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from bagfactory import BagSpec, LightSpec, ObjectSpec, straight_path, write_bag
+
+    SEEDS.mkdir(parents=True, exist_ok=True)
+    frames = 120
+    claims = [(k % 40 < 25, 1, 2) for k in range(frames)]  # red, then a flip to green
+    seeds = []
+    for name, (form, camera) in GENERATED.items():
+        path = SEEDS / name
+        if not path.exists():
+            spec = BagSpec(
+                frames=frames,
+                ego_path=straight_path(6.0),
+                objects=tuple(
+                    ObjectSpec(track_id=10 + k, x0_m=15.0 * k, y0_m=3.5 * (k % 2), vx_mps=6.0)
+                    for k in range(6)
+                ),
+                lights=(LightSpec(light_id=1, x_m=60.0, y_m=0.0),),
+                light_claims={"/labels/traffic_light": claims},
+                camera=camera,
+                image_size=(64, 48),
+                status={0: {1: 2}},
+            )
+            with tempfile.TemporaryDirectory(dir=SEEDS) as tmp:
+                made = write_bag(Path(tmp) / name, spec, form)
+                made.rename(path)  # whole or not there
+        seeds.append(path)
+    return [*SAMPLES, *seeds]
+
+
+def _folder_data(folder: Path) -> Path:
+    return next(p for p in sorted(folder.iterdir()) if p.suffix in (".db3", ".mcap"))
+
+
+def make_log(i: int, rng: random.Random, folder: Path, seeds: Sequence[Path]) -> Case:
+    src = rng.choice(seeds)
+    if src.is_dir():  # a rosbag2 folder: its data file, its metadata.yaml or both
+        path = folder / f"log{i:05d}"
+        shutil.copytree(src, path)
+        which = rng.choice(("data", "data", "data", "metadata", "both"))
+        done = [which]
+        if which in ("data", "both"):
+            data_file = _folder_data(path)
+            data = bytearray(data_file.read_bytes())
+            done += _mutate_bytes(data, rng)
+            data_file.write_bytes(bytes(data))
+        if which in ("metadata", "both"):
+            meta = path / "metadata.yaml"
+            text, edits = _mutate_text(meta.read_text(encoding="utf-8"), rng)
+            done += edits
+            meta.write_text(text, encoding="utf-8")
+        return Case(i, "log", f"{src.name}:{','.join(done)}", path)
     data = bytearray(src.read_bytes())
     done = _mutate_bytes(data, rng)
     path = folder / f"log{i:05d}{src.suffix}"
@@ -312,7 +386,7 @@ def make_rules(i: int, rng: random.Random, folder: Path) -> Case:
 
 
 def make_cases(seed: int, n: int, folder: Path) -> list[Case]:
-    fields, params = _config_fields(), _pack_params()
+    fields, params, seeds = _config_fields(), _pack_params(), make_seeds()
     kinds = [k for k, share in SHARES.items() for _ in range(round(share * n))][:n]
     kinds += ["log"] * (n - len(kinds))
     random.Random(seed).shuffle(kinds)
@@ -320,7 +394,7 @@ def make_cases(seed: int, n: int, folder: Path) -> list[Case]:
     for i, kind in enumerate(kinds):
         rng = random.Random(f"{seed}:{i}")
         if kind == "log":
-            cases.append(make_log(i, rng, folder))
+            cases.append(make_log(i, rng, folder, seeds))
         elif kind == "config":
             cases.append(make_config(i, rng, folder, fields, params))
         else:
@@ -346,11 +420,19 @@ class Ran:
 
 def run_audit(args: Sequence[str], out: Path, timeout_s: float) -> Ran:
     """`python -m audit ARGS --out OUT --quiet` under the limits; its own peak RSS from wait4."""
+    return run_python(["-m", "audit", *args, "--out", str(out), "--quiet"], out, timeout_s)
+
+
+def run_python(
+    args: Sequence[str], out: Path, timeout_s: float, per_line: Path | None = None
+) -> Ran:
+    """`python ARGS` under the limits, killed past `timeout_s` (with `per_line`: past
+    CASE_TIMEOUT_S without a new line in that file, a case that hangs)."""
     err_path = out.with_suffix(".stderr")
     t0 = time.perf_counter()
     with err_path.open("w") as err:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "audit", *args, "--out", str(out), "--quiet"],
+            [sys.executable, *args],
             stdout=subprocess.DEVNULL,
             stderr=err,
             cwd=ROOT,
@@ -358,11 +440,17 @@ def run_audit(args: Sequence[str], out: Path, timeout_s: float) -> Ran:
             start_new_session=True,
         )
         hung = False
+        last, lines = time.perf_counter(), 0
         while True:
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
-            if time.perf_counter() - t0 > timeout_s:
+            now = time.perf_counter()
+            if per_line is not None and per_line.exists():
+                n = per_line.read_bytes().count(b"\n")
+                if n != lines:
+                    last, lines = now, n
+            if now - t0 > timeout_s or (per_line is not None and now - last > CASE_TIMEOUT_S):
                 hung = True
                 os.killpg(proc.pid, signal.SIGKILL)
                 _, status, usage = os.wait4(proc.pid, 0)
@@ -374,34 +462,121 @@ def run_audit(args: Sequence[str], out: Path, timeout_s: float) -> Ran:
     return Ran(proc.returncode, seconds, usage.ru_maxrss / 1024, stderr, hung)
 
 
-def run_single(case: Case, work: Path) -> list[Case]:
-    out = work / f"out{case.index:05d}"
+# Config and rule-pack cases run `--in-process` at a time in one process, each through
+# `audit.cli.main` as the tests call it (a fresh interpreter costs 4 to 5 CPU seconds of
+# imports, more than the case): before each case the driver writes its number to the results
+# file, after it one JSON line. A case that hangs or kills its process is the one started and
+# not finished; the cases after it go on in a new process.
+_DRIVER = r"""
+import contextlib, io, json, resource, sys, time
+from audit.cli import main
+
+results = open(sys.argv[2], "a", buffering=1)
+for case in json.loads(open(sys.argv[1]).read()):
+    print(json.dumps({"start": case["index"]}), file=results)
+    err = io.StringIO()
+    t0 = time.perf_counter()
+    escaped = ""
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(case["args"])
+        except SystemExit as done:
+            code = done.code if isinstance(done.code, int) else 2
+        except BaseException as bug:  # what the CLI let through: a traceback on the terminal
+            import traceback
+            escaped = "Traceback (escaped main)\n" + "".join(traceback.format_exception(bug))
+            code = -1
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"done": case["index"], "code": code, "seconds": time.perf_counter() - t0,
+                      "peak_rss_mb": peak, "stderr": escaped + err.getvalue()}), file=results)
+"""
+
+
+def _single_args(case: Case, out: Path) -> list[str]:
     if case.kind == "config":
         args = [str(CONFIG_LOG), "--config", str(case.path), "--rules", "traffic_light"]
     else:
         args = [str(CONFIG_LOG), "--rules", str(case.path)]
-    ran = run_audit(args, out, CASE_TIMEOUT_S)
-    case.code, case.seconds, case.peak_rss_mb, case.hung = (
-        ran.code,
-        ran.seconds,
-        ran.peak_rss_mb,
-        ran.hung,
-    )
-    case.process_seconds = ran.seconds
-    case.traceback_terminal = "Traceback" in ran.stderr
-    errors = [ln for ln in ran.stderr.splitlines() if ln.startswith("audit: error:")]
+    return [*args, "--out", str(out), "--quiet"]
+
+
+def _finish_single(
+    case: Case, code: int, seconds: float, rss: float, stderr: str, out: Path
+) -> None:
+    case.code, case.seconds, case.process_seconds, case.peak_rss_mb = code, seconds, seconds, rss
+    case.traceback_terminal = "Traceback" in stderr
+    errors = [ln for ln in stderr.splitlines() if ln.startswith("audit: error:")]
     case.status = errors[0][:160] if errors else "ok"
     case.traceback_file = any(out.glob("*/traceback.txt"))
-    if ran.hung or case.traceback_terminal or case.traceback_file or ran.code not in (0, 1, 2):
-        keep(case, ran.stderr)
+    if case.hung or case.traceback_terminal or case.traceback_file or code not in (0, 1, 2):
+        keep(case, stderr)
     shutil.rmtree(out, ignore_errors=True)
-    return [case]
 
 
-def run_batch(cases: list[Case], work: Path) -> list[Case]:
+def run_in_process(cases: list[Case], work: Path) -> list[Case]:
+    """The cases through `audit.cli.main` in as few processes as hangs and crashes allow."""
+    todo = list(cases)
+    by_index = {c.index: c for c in cases}
+    while todo:
+        tag = f"inproc{todo[0].index:05d}"
+        plan, results = work / f"{tag}.json", work / f"{tag}.results"
+        outs = {c.index: work / f"out{c.index:05d}" for c in todo}
+        plan.write_text(
+            json.dumps([{"index": c.index, "args": _single_args(c, outs[c.index])} for c in todo])
+        )
+        ran = run_python(
+            ["-c", _DRIVER, str(plan), str(results)],
+            work / tag,
+            CASE_TIMEOUT_S * (1 + len(todo)),
+            per_line=results,
+        )
+        started: int | None = None
+        finished = set()
+        for line in results.read_text().splitlines() if results.exists() else []:
+            row = json.loads(line)
+            if "start" in row:
+                started = row["start"]
+                continue
+            case = by_index[row["done"]]
+            finished.add(case.index)
+            started = None
+            _finish_single(
+                case,
+                row["code"],
+                row["seconds"],
+                row["peak_rss_mb"],
+                row["stderr"],
+                outs[case.index],
+            )
+        if started is not None:  # it hung, or its process died under it
+            case = by_index[started]
+            case.hung = ran.hung
+            finished.add(case.index)
+            _finish_single(
+                case,
+                ran.code if not ran.hung else -9,
+                ran.seconds,
+                ran.peak_rss_mb,
+                ran.stderr + ("" if ran.hung else "\n(the process died in this case)"),
+                outs[case.index],
+            )
+        todo = [c for c in todo if c.index not in finished]
+    return cases
+
+
+MODE_ARGS = {"plain": [], "perception": ["--perception"], "jobs2": ["--jobs", "2"]}
+
+
+def batch_mode(seed: int, k: int) -> str:
+    rng = random.Random(f"{seed}:batch:{k}")
+    return rng.choices(list(MODES), weights=list(MODES.values()))[0]
+
+
+def run_batch(cases: list[Case], work: Path, mode: str) -> list[Case]:
     out = work / f"batch{cases[0].index:05d}"
     timeout = CASE_TIMEOUT_S * (1 + len(cases))
-    ran = run_audit([*(str(c.path) for c in cases), "--rules", "traffic_light"], out, timeout)
+    args = [*(str(c.path) for c in cases), "--rules", "traffic_light", *MODE_ARGS[mode]]
+    ran = run_audit(args, out, timeout)
     try:
         entries = {
             b["input"]: b for b in json.loads((out / "run-summary.json").read_text())["bags"]
@@ -410,6 +585,7 @@ def run_batch(cases: list[Case], work: Path) -> list[Case]:
         entries = {}
     for c in cases:
         e = entries.get(str(c.path))
+        c.mode = mode
         c.code, c.peak_rss_mb, c.process_seconds = ran.code, ran.peak_rss_mb, ran.seconds
         c.traceback_terminal = "Traceback" in ran.stderr
         c.seconds = float(e["seconds"]) if e and "seconds" in e else math.nan
@@ -440,20 +616,34 @@ def keep(case: Case, stderr: str) -> None:
 # --- the report -----------------------------------------------------------------------------
 
 
+def _seed_format(case: Case) -> str:
+    """The container a log case was made from: bag, mcap, db3, rosbag2-db3, rosbag2-mcap."""
+    seed = case.detail.split(":", 1)[0]
+    if seed in GENERATED and GENERATED[seed][0].startswith("rosbag2"):
+        return "rosbag2-mcap" if GENERATED[seed][0].endswith("mcap") else "rosbag2-db3"
+    return Path(seed).suffix.lstrip(".") or "?"
+
+
 def summarise(cases: Sequence[Case], wall_s: float) -> str:
     rows = [
-        "kind     cases  tracebacks(term)  tracebacks(file)  hangs  exit 0/1/2/other  "
+        "kind             cases  tracebacks(term)  tracebacks(file)  hangs  exit 0/1/2/other  "
         "max RSS MB  max s  max process s"
     ]
-    for kind in ("log", "config", "rules", "all"):
-        sel = [c for c in cases if kind in ("all", c.kind)]
+    formats = sorted({_seed_format(c) for c in cases if c.kind == "log"})
+    groups = ["log", *(f"log/{m}" for m in MODES), *(f"log/{f}" for f in formats)]
+    for kind in (*groups, "config", "rules", "all"):
+        sel = [
+            c
+            for c in cases
+            if kind in ("all", c.kind, f"{c.kind}/{c.mode}", f"{c.kind}/{_seed_format(c)}")
+        ]
         if not sel:
             continue
         codes = collections.Counter(c.code if c.code in (0, 1, 2) else "other" for c in sel)
-        if kind == "log":  # a batch's exit code is the run's; count each log's own outcome
+        if kind.startswith("log"):  # a batch's exit code is the run's; each log's own outcome
             codes = collections.Counter(c.status.split(":")[0] for c in sel)
         exits = "/".join(str(codes.get(k, 0)) for k in (0, 1, 2, "other"))
-        if kind == "log":
+        if kind.startswith("log"):
             exits = f"ok {codes.get('ok', 0)} failed {codes.get('failed', 0)}"
         rss = max((c.peak_rss_mb for c in sel if not math.isnan(c.peak_rss_mb)), default=0)
         secs = max((c.seconds for c in sel if not math.isnan(c.seconds)), default=0)
@@ -461,7 +651,7 @@ def summarise(cases: Sequence[Case], wall_s: float) -> str:
             (c.process_seconds for c in sel if not math.isnan(c.process_seconds)), default=0
         )
         rows.append(
-            f"{kind:8} {len(sel):5}  {sum(c.traceback_terminal for c in sel):16}  "
+            f"{kind:16} {len(sel):5}  {sum(c.traceback_terminal for c in sel):16}  "
             f"{sum(c.traceback_file for c in sel):16}  {sum(c.hung for c in sel):5}  "
             f"{exits:>16}  {rss:10.0f}  {secs:5.1f}  {proc_s:13.1f}"
         )
@@ -475,6 +665,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--cases", type=int, default=1000)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--batch", type=int, default=40, help="log cases audited by one process")
+    ap.add_argument(
+        "--in-process", type=int, default=25, help="config and rule cases run by one process"
+    )
     ap.add_argument("--only", type=int, nargs="*", help="run only these case numbers")
     ap.add_argument("--kinds", nargs="*", choices=sorted(SHARES), help="run only these kinds")
     args = ap.parse_args(argv)
@@ -487,11 +680,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.kinds:
             cases = [c for c in cases if c.kind in args.kinds]
         logs = [c for c in cases if c.kind == "log"]
-        units: list[Callable[[], list[Case]]] = [
-            (lambda b=logs[k : k + args.batch]: run_batch(b, work))
-            for k in range(0, len(logs), args.batch)
+        units: list[Callable[[], list[Case]]] = []
+        for k in range(0, len(logs), args.batch):
+            mode = batch_mode(args.seed, k // args.batch)
+            units.append(lambda b=logs[k : k + args.batch], m=mode: run_batch(b, work, m))
+        singles = [c for c in cases if c.kind != "log"]
+        units += [
+            (lambda b=singles[k : k + args.in_process]: run_in_process(b, work))
+            for k in range(0, len(singles), args.in_process)
         ]
-        units += [(lambda c=c: run_single(c, work)) for c in cases if c.kind != "log"]
         t0 = time.perf_counter()
         done: list[Case] = []
         with ThreadPoolExecutor(args.jobs) as pool:

@@ -1,6 +1,7 @@
 """Ctrl-C during multi-worker reasoning, many times: does every run stop, and how fast?
 
     python bench/stress_interrupt.py [LOG] [--trials 60] [--max-delay 0.15] [--config FILE]
+    python bench/stress_interrupt.py [LOG] --kill-parent {jobs,workers} [--trials 20]
 
 Each trial starts `audit LOG --workers 2` in its own process group (as a shell job), waits
 until its progress says "reasoning", sleeps a random 0..max-delay s and sends SIGINT to the
@@ -10,6 +11,13 @@ within 30 s (hangs), processes left in the group after the run ended (`ps` tells
 are alive or already defunct), and runs that left no run-summary.json. LOG defaults to
 sample_bags/town_grid_100.bag with 40 frames per knowledge base (ten windows, so the pool's
 start-up falls inside the delays).
+
+With `--kill-parent jobs` each trial starts `audit LOG LOG --jobs 2` (two copies of the log),
+waits until both spawned workers run, sleeps a random 0..max-delay s more and SIGKILLs the run's
+process alone (kill -9: no handler runs); with `--kill-parent workers`, `audit LOG --workers 2`
+with 2 frames per knowledge base, killed once its two forked reasoning workers run. A trial is
+clean when no process the run had started (workers, the pool's resource tracker) is alive 5 s
+after the kill (issue 13's acceptance: 20 tries); the survivors are counted, then killed.
 """
 
 from __future__ import annotations
@@ -62,6 +70,101 @@ def trial(log: Path, config: Path, out: Path, delay: float) -> tuple[str, float,
     return code, took, states, (out / "run-summary.json").is_file()
 
 
+def _children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's wait is missing
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+def kill_trial(log: Path, what: str, out: Path, delay: float) -> tuple[int, int, float]:
+    """(processes the run had started, those alive 5 s after its SIGKILL, seconds until the
+    last of them ended)."""
+    tmp = out.parent / f"{out.name}-copies"
+    tmp.mkdir(parents=True, exist_ok=True)
+    if what == "jobs":
+        logs = [tmp / f"one{log.suffix}", tmp / f"two{log.suffix}"]
+        for copy in logs:
+            shutil.copy(log, copy)
+        args = [*map(str, logs), "--jobs", "2"]
+    else:
+        config = tmp / "small.toml"
+        config.write_text("frames_per_kb = 2\n")
+        args = [str(log), "--workers", "2", "--config", str(config)]
+    cmd = [sys.executable, "-m", "audit", *args, "--out", str(out)]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+    )
+
+    def workers() -> int:  # --jobs: the spawned workers, not the resource tracker
+        kids = [c for c in _children(proc.pid) if _alive(c)]
+        return sum(what == "workers" or b"spawn_main" in _cmdline(c) for c in kids)
+
+    deadline = time.monotonic() + 120
+    while workers() < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(delay)
+    started = [c for c in _children(proc.pid) if _alive(c)]
+    started += [g for c in started for g in _children(c)]
+    proc.kill()
+    proc.wait()
+    killed = time.monotonic()
+    while time.monotonic() < killed + 5.0 and any(_alive(p) for p in started):
+        time.sleep(0.05)
+    took = time.monotonic() - killed
+    survivors = [p for p in started if _alive(p)]
+    for pid in survivors:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return len(started), len(survivors), took
+
+
+def main_kill(args: argparse.Namespace) -> None:
+    rng = random.Random(args.seed)
+    clean = 0
+    worst = 0.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.trials):
+            out = Path(tmp) / f"out{i}"
+            # the pool of --workers lasts a few seconds: a kill within its first 0.3 s
+            longest = 1.0 if args.kill_parent == "jobs" else 0.3
+            n, left, took = kill_trial(args.log, args.kill_parent, out, rng.uniform(0, longest))
+            clean += n >= 2 and left == 0  # a trial whose pool had ended is not clean
+            worst = max(worst, took)
+            shutil.rmtree(out, ignore_errors=True)
+            print(
+                f"{i + 1}/{args.trials}: {n} processes started, {left} alive 5 s after the "
+                f"kill; the last ended {took:.2f} s after it",
+                flush=True,
+            )
+    print(
+        f"--kill-parent {args.kill_parent}: {clean}/{args.trials} clean (every started "
+        f"process gone within 5 s); slowest: {worst:.2f} s"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("log", nargs="?", type=Path, default=ROOT / "sample_bags/town_grid_100.bag")
@@ -69,7 +172,11 @@ def main() -> None:
     ap.add_argument("--max-delay", type=float, default=0.15)
     ap.add_argument("--config", type=Path, help="default: frames_per_kb = 40")
     ap.add_argument("--seed", type=int, default=6)
+    ap.add_argument("--kill-parent", choices=("jobs", "workers"), help="SIGKILL the run instead")
     args = ap.parse_args()
+    if args.kill_parent:
+        main_kill(args)
+        return
     rng = random.Random(args.seed)
     codes: collections.Counter[str] = collections.Counter()
     left: collections.Counter[str] = collections.Counter()
