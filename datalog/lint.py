@@ -140,17 +140,29 @@ def _body_literal(node: ast.expr, at: _Located) -> Literal:
 
 
 def _flatten_and(node: ast.expr) -> list[ast.expr]:
-    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.BitAnd):
-        return _flatten_and(node.left) + _flatten_and(node.right)
-    return [node]
+    """The conjuncts of `a & b & ...`, left to right, without recursing (a body of a few
+    thousand literals is a left-leaning tree that deep)."""
+    out: list[ast.expr] = []
+    stack = [node]
+    while stack:
+        top = stack.pop()
+        if isinstance(top, ast.BinOp) and isinstance(top.op, ast.BitAnd):
+            stack += [top.right, top.left]
+        else:
+            out.append(top)
+    return out
 
 
 def parse_rule(pack: str, where: str, line: int, text: str) -> ParsedRule:
     at = _Located(pack, where, line, text)
     try:
+        # parse only: ast.parse compiles to a syntax tree (PyCF_ONLY_AST), never to code
         tree = ast.parse(text, mode="eval").body
     except SyntaxError as err:
         raise at.error(f"syntax error ({err.msg})") from err
+    except (RecursionError, MemoryError) as err:  # CPython's parser gives up on deep nesting
+        at.text = text[:200] + ("..." if len(text) > 200 else "")
+        raise at.error("nested too deeply to parse") from err
     if not (isinstance(tree, ast.Compare) and len(tree.ops) == 1):
         raise at.error("a rule must read head(...) <= body")
     if not isinstance(tree.ops[0], ast.LtE):
@@ -161,7 +173,32 @@ def parse_rule(pack: str, where: str, line: int, text: str) -> ParsedRule:
 
 
 def parse_program(pack: str, where: str, text: str) -> list[ParsedRule]:
+    _refuse_comments_inside_rules(pack, where, text)
     return [parse_rule(pack, where, line, stmt) for line, stmt in split_statements(text)]
+
+
+def _refuse_comments_inside_rules(pack: str, where: str, text: str) -> None:
+    """A `#` line with an indented line after it that continues the rule above. The splitter
+    drops the comment, so what is parsed is not what the text says to another reader: a
+    string constant opened before it and closed after it reads, to Python, as code on the
+    comment line (issue 13, item 1: a pack that ran a shell command under the old loader)."""
+    comment: tuple[int, str] | None = None
+    in_rule = False
+    for number, raw in enumerate(text.splitlines(), start=1):
+        stripped = raw.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            if in_rule and comment is None:
+                comment = (number, stripped)
+            continue
+        if raw[:1].isspace() and in_rule and comment is not None:
+            at = _Located(pack, where, comment[0], comment[1][:200])
+            raise at.error(
+                f"a comment line inside a rule (the rule goes on at line {number}); "
+                "put comments between rules"
+            )
+        in_rule, comment = True, None
 
 
 def render_program(rules: Sequence[ParsedRule]) -> str:

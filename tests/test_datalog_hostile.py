@@ -32,12 +32,51 @@ def _hostile_pack(tmp_path: Path, marker: Path) -> Path:
     return tmp_path / "traffic_light.dl"
 
 
-def test_text_hidden_from_the_splitter_never_runs(tmp_path: Path) -> None:
+def test_text_hidden_from_the_splitter_is_rejected_at_load_and_never_runs(tmp_path: Path) -> None:
+    # issue 13's acceptance: the code-running pack is rejected at load with one line
     marker = tmp_path / "pwned"
-    pack = load_pack(_hostile_pack(tmp_path, marker))
-    assert "__import__" not in pack.program and "#" not in pack.program
-    reason(green_scene(claim="red"), [pack]).violations()
+    with pytest.raises(RuleError) as err:
+        load_pack(_hostile_pack(tmp_path, marker))
+    line = str(err.value)
+    assert "\n" not in line and "traffic_light.dl line " in line
+    assert "a comment line inside a rule" in line
     assert not marker.exists()
+
+
+def test_comments_between_rules_are_fine(tmp_path: Path) -> None:
+    _copy_toml(tmp_path, "traffic_light")
+    text = (PACK_DIR / "traffic_light.dl").read_text(encoding="utf-8")
+    text += "# a note\nab_green(F) <= cross_moving(F, V, S) &\n  claim_light(F, V, 'x')\n# after\n"
+    (tmp_path / "traffic_light.dl").write_text(text, encoding="utf-8")
+    pack = load_pack(tmp_path / "traffic_light.dl")
+    reason(green_scene(claim="red"), [pack]).violations()
+
+
+@pytest.mark.parametrize(
+    "body",
+    [
+        " & ".join(["governed(F, L, G)"] * 100_000),  # Python's parser: RecursionError
+        "governed(F, L, G) & (G > " + "-" * 100_000 + "1)",  # Python's parser: MemoryError
+    ],
+    ids=["and-chain", "unary-chain"],
+)
+def test_a_rule_nested_too_deeply_is_one_line_at_load(tmp_path: Path, body: str) -> None:
+    _copy_toml(tmp_path, "traffic_light")
+    text = (PACK_DIR / "traffic_light.dl").read_text(encoding="utf-8")
+    (tmp_path / "traffic_light.dl").write_text(text + f"ab_green(F) <= {body}\n", encoding="utf-8")
+    with pytest.raises(RuleError, match=r"traffic_light\.dl line \d+: nested too deeply") as err:
+        load_pack(tmp_path / "traffic_light.dl")
+    assert len(str(err.value)) < 400
+
+
+def test_a_long_body_within_the_parsers_depth_loads(tmp_path: Path) -> None:
+    # 1,500 literals parse; flattening them recursively overflowed Python's stack
+    _copy_toml(tmp_path, "traffic_light")
+    text = (PACK_DIR / "traffic_light.dl").read_text(encoding="utf-8")
+    body = " & ".join(["governed(F, L, G)"] * 1_500)
+    (tmp_path / "traffic_light.dl").write_text(text + f"ab_green(F) <= {body}\n", encoding="utf-8")
+    pack = load_pack(tmp_path / "traffic_light.dl")
+    assert len(pack.rules[-1].body) == 1_500
 
 
 @pytest.mark.parametrize(
