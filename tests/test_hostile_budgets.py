@@ -224,3 +224,19 @@ def test_a_log_over_its_memory_budget_fails_alone(tmp_path: Path, jobs: int) -> 
     assert "took more than 300 MB of memory ([ingest] max_memory_mb)" in line, line
     assert "traceback" not in entry and not (tmp_path / "out" / "hungry").exists()
     assert run.peak_rss_mb < 1500 and run.seconds < 60
+
+
+def test_a_message_over_the_real_message_limit_costs_only_itself(tmp_path: Path) -> None:
+    # through the CLI and without patching the limit: one 65 MiB message among small ones, on
+    # a topic the audit reads (the objects role), under the 2 GB address-space limit
+    sizes = (16, budget.MAX_MESSAGE_BYTES + (1 << 20), 16)  # 65 MiB
+    blobs = RawTopic(
+        "/labels/objects", OBJECTS_TYPE, ("uint8[] data",), tuple(b"\0" * n for n in sizes)
+    )
+    bad = write_bag(
+        tmp_path / "big_message.bag", BagSpec(frames=30, objects=OBJECTS, raw_topics=(blobs,))
+    )
+    good = good_log(tmp_path)
+    run = run_cli([str(bad), str(good)], tmp_path / "out")
+    assert_partial(run, bad, good, "1 messages over 64 MiB (the message limit) skipped")
+    assert run.peak_rss_mb < 1000
