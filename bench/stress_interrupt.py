@@ -36,6 +36,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+from hostile import Killed, forked_workers, kill_parent_when, spawned_workers  # noqa: E402
 
 
 def trial(log: Path, config: Path, out: Path, delay: float) -> tuple[str, float, str, bool]:
@@ -70,75 +73,26 @@ def trial(log: Path, config: Path, out: Path, delay: float) -> tuple[str, float,
     return code, took, states, (out / "run-summary.json").is_file()
 
 
-def _children(pid: int) -> list[int]:
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(entry.name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"  # a zombie has exited; only its parent's wait is missing
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return b""
-
-
-def kill_trial(log: Path, what: str, out: Path, delay: float) -> tuple[int, int, float]:
-    """(processes the run had started, those alive 5 s after its SIGKILL, seconds until the
-    last of them ended)."""
+def kill_trial(log: Path, what: str, out: Path, delay: float) -> Killed:
+    """One run of `log` (two copies of it with --jobs 2, or --workers 2 over 2 frames a
+    knowledge base) SIGKILLed `delay` s after its two workers run."""
     tmp = out.parent / f"{out.name}-copies"
     tmp.mkdir(parents=True, exist_ok=True)
-    if what == "jobs":
-        logs = [tmp / f"one{log.suffix}", tmp / f"two{log.suffix}"]
-        for copy in logs:
-            shutil.copy(log, copy)
-        args = [*map(str, logs), "--jobs", "2"]
-    else:
-        config = tmp / "small.toml"
-        config.write_text("frames_per_kb = 2\n")
-        args = [str(log), "--workers", "2", "--config", str(config)]
-    cmd = [sys.executable, "-m", "audit", *args, "--out", str(out)]
-    proc = subprocess.Popen(
-        cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
-    )
-
-    def workers() -> int:  # --jobs: the spawned workers, not the resource tracker
-        kids = [c for c in _children(proc.pid) if _alive(c)]
-        return sum(what == "workers" or b"spawn_main" in _cmdline(c) for c in kids)
-
-    deadline = time.monotonic() + 120
-    while workers() < 2 and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(delay)
-    started = [c for c in _children(proc.pid) if _alive(c)]
-    started += [g for c in started for g in _children(c)]
-    proc.kill()
-    proc.wait()
-    killed = time.monotonic()
-    while time.monotonic() < killed + 5.0 and any(_alive(p) for p in started):
-        time.sleep(0.05)
-    took = time.monotonic() - killed
-    survivors = [p for p in started if _alive(p)]
-    for pid in survivors:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
-    shutil.rmtree(tmp, ignore_errors=True)
-    return len(started), len(survivors), took
+    try:
+        if what == "jobs":
+            logs = [tmp / f"one{log.suffix}", tmp / f"two{log.suffix}"]
+            for copy in logs:
+                shutil.copy(log, copy)
+            args = [*map(str, logs), "--jobs", "2"]
+            workers = spawned_workers
+        else:
+            config = tmp / "small.toml"
+            config.write_text("frames_per_kb = 2\n")
+            args = [str(log), "--workers", "2", "--config", str(config)]
+            workers = forked_workers
+        return kill_parent_when([*args, "--out", str(out)], workers, settle_s=delay)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main_kill(args: argparse.Namespace) -> None:
@@ -150,7 +104,8 @@ def main_kill(args: argparse.Namespace) -> None:
             out = Path(tmp) / f"out{i}"
             # the pool of --workers lasts a few seconds: a kill within its first 0.3 s
             longest = 1.0 if args.kill_parent == "jobs" else 0.3
-            n, left, took = kill_trial(args.log, args.kill_parent, out, rng.uniform(0, longest))
+            killed = kill_trial(args.log, args.kill_parent, out, rng.uniform(0, longest))
+            n, left, took = len(killed.started), len(killed.survivors), killed.gone_after_s
             clean += n >= 2 and left == 0  # a trial whose pool had ended is not clean
             worst = max(worst, took)
             shutil.rmtree(out, ignore_errors=True)

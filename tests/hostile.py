@@ -7,15 +7,18 @@ no traceback, the run summary written and the run's other logs audited.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
+import signal
 import struct
 import subprocess
 import sys
 import textwrap
 import time
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -147,3 +150,85 @@ def png_bomb(width: int = 20000, height: int = 20000) -> bytes:
 
     ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
     return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", idat) + chunk(b"IEND", b"")
+
+
+# --- processes a run started, read from /proc (Linux) --------------------------------------
+
+
+def children(pid: int) -> list[int]:
+    found = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.append(int(entry.name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's wait is missing
+
+
+def cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def spawned_workers(pid: int) -> int:
+    """A --jobs run's spawned workers (not its pool's resource tracker)."""
+    return sum("spawn_main" in cmdline(c) for c in children(pid) if alive(c))
+
+
+def forked_workers(pid: int) -> int:
+    """A --workers run's forked reasoning workers (its only children)."""
+    return sum(alive(c) for c in children(pid))
+
+
+@dataclass(frozen=True)
+class Killed:
+    started: list[int]  # the processes the run had started when it was killed
+    survivors: list[int]  # those alive 5 s after the kill (then killed)
+    gone_after_s: float  # when the last of them had ended, after the kill
+
+
+def kill_parent_when(
+    args: list[str], workers: Callable[[int], int], settle_s: float, wait_s: float = 120.0
+) -> Killed:
+    """Start `python -m audit ARGS` in its own session; once `workers(pid)` counts two, wait
+    `settle_s` more and SIGKILL the run's process alone (kill -9: no handler of it runs), then
+    give what it had started (children and theirs) 5 s to end."""
+    parent = subprocess.Popen(
+        [sys.executable, "-m", "audit", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+        cwd=ROOT,
+    )
+    try:
+        deadline = time.monotonic() + wait_s
+        while workers(parent.pid) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(settle_s)
+        started = [c for c in children(parent.pid) if alive(c)]
+        started += [g for c in started for g in children(c)]
+    finally:
+        parent.kill()
+        parent.wait()
+    killed = time.monotonic()
+    while time.monotonic() < killed + 5.0 and any(alive(p) for p in started):
+        time.sleep(0.05)
+    gone_after = time.monotonic() - killed
+    survivors = [p for p in started if alive(p)]
+    for pid in survivors:  # leave nothing behind
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+    return Killed(started, survivors, gone_after)

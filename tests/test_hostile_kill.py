@@ -7,7 +7,6 @@ import multiprocessing
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -15,6 +14,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hostile import forked_workers, kill_parent_when, spawned_workers
 from test_reports_writers import _report
 
 import reports.registry as registry
@@ -129,34 +129,6 @@ def test_two_writers_of_one_log_leave_one_whole_folder(tmp_path: Path) -> None:
 # --- a --jobs 2 run whose parent is killed -------------------------------------------------
 
 
-def _children(pid: int) -> list[int]:
-    found = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.append(int(entry.name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"  # a zombie has exited; only its parent's wait is missing
-
-
-def _cmdline(pid: int) -> str:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-    except OSError:
-        return ""
-
-
 @pytest.fixture
 def two_logs(tmp_path: Path) -> Iterator[list[Path]]:
     logs = [tmp_path / "one.bag", tmp_path / "two.bag"]
@@ -165,78 +137,19 @@ def two_logs(tmp_path: Path) -> Iterator[list[Path]]:
     yield logs
 
 
-def kill_parent_of_jobs_run(logs: list[Path], out: Path) -> list[int]:
-    """Start `audit LOGS --jobs 2`, SIGKILL it once its two workers run; return the pids of
-    every process it had started that is still alive 5 s later."""
-    parent = subprocess.Popen(
-        [sys.executable, "-m", "audit", *map(str, logs), "--jobs", "2", "--out", str(out)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        _wait_for(lambda: sum("spawn_main" in _cmdline(p) for p in _children(parent.pid)) >= 2, 60)
-        time.sleep(1.0)  # the workers are in their logs
-        started = _children(parent.pid)
-        started += [g for c in started for g in _children(c)]
-    finally:
-        parent.kill()
-        parent.wait()
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and any(_alive(p) for p in started):
-        time.sleep(0.1)
-    survivors = [p for p in started if _alive(p)]
-    for pid in survivors:  # leave nothing behind a failed test
-        os.kill(pid, signal.SIGKILL)
-    return survivors
-
-
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_no_worker_outlives_a_killed_jobs_run(two_logs: list[Path], tmp_path: Path) -> None:
     for attempt in range(3):
         out = tmp_path / f"out{attempt}"
-        assert kill_parent_of_jobs_run(two_logs, out) == [], f"attempt {attempt}"
+        args = [*map(str, two_logs), "--jobs", "2", "--out", str(out)]
+        killed = kill_parent_when(args, spawned_workers, settle_s=1.0)  # in their logs
+        assert len(killed.started) >= 2, f"attempt {attempt}"  # two workers (and the tracker)
+        assert killed.survivors == [], f"attempt {attempt}"
         # the workers unwound their logs: no temporary is left behind either
         assert not list(out.glob(".*.tmp-*"))
 
 
 # --- a --workers 2 run whose parent is killed while its pool reasons -------------------------
-
-
-def kill_parent_of_workers_run(log: Path, out: Path, config: Path) -> tuple[list[int], list[int]]:
-    """Start `audit LOG --workers 2`, SIGKILL it once its two forked reasoning workers run;
-    return the pids it had started and those still alive 5 s later."""
-    parent = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "audit",
-            str(log),
-            "--workers",
-            "2",
-            "--out",
-            str(out),
-            "--config",
-            str(config),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        _wait_for(lambda: sum(_alive(p) for p in _children(parent.pid)) >= 2, 60)
-        time.sleep(0.3)  # the workers are in their windows
-        started = [p for p in _children(parent.pid) if _alive(p)]
-    finally:
-        parent.kill()
-        parent.wait()
-    deadline = time.monotonic() + 5.0
-    while time.monotonic() < deadline and any(_alive(p) for p in started):
-        time.sleep(0.1)
-    survivors = [p for p in started if _alive(p)]
-    for pid in survivors:  # leave nothing behind a failed test
-        os.kill(pid, signal.SIGKILL)
-    return started, survivors
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -245,6 +158,7 @@ def test_no_reasoning_worker_outlives_a_killed_workers_run(tmp_path: Path) -> No
     # --kill-parent workers
     config = tmp_path / "small.toml"
     config.write_text("frames_per_kb = 5\n")  # many windows: the pool outlasts the kill
-    started, survivors = kill_parent_of_workers_run(SAMPLE, tmp_path / "out", config)
-    assert len(started) >= 2, "killed before the pool ran"
-    assert survivors == []  # the old workers stayed, waiting on their task queue
+    args = [str(SAMPLE), "--workers", "2", "--config", str(config), "--out", str(tmp_path / "o")]
+    killed = kill_parent_when(args, forked_workers, settle_s=0.3)
+    assert len(killed.started) >= 2, "killed before the pool ran"
+    assert killed.survivors == []  # the old workers stayed, waiting on their task queue
