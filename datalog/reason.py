@@ -186,6 +186,9 @@ def _exit_quietly(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 
 
+# The same two helpers as audit.run.interrupt's, on purpose: datalog imports nothing from the
+# project, and interrupt importing them from here would load the whole datalog package
+# (1.5 s) before the CLI can handle a stop signal.
 def _ask_parent_death_signal() -> bool:
     if not sys.platform.startswith("linux"):
         return False
