@@ -5,6 +5,7 @@ good one in a subprocess under a 2 GB address-space limit and a 60 s timeout (te
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -124,3 +125,19 @@ def test_image_headers_give_the_size_without_decoding() -> None:
     assert header_size(bytes(jpeg)) == (65500, 65500)
     assert "over the limit" in image_size_error(65500, 65500)
     assert header_size(b"GIF89a") == (0, 0) and header_size(png_bomb(8, 8)[:20]) == (0, 0)
+
+
+def test_a_db3_whose_schema_names_are_not_utf8_is_recovered_from_its_pages(
+    tmp_path: Path,
+) -> None:
+    # found by bench/fuzz_hostile.py (seed 13, cases 305 and 829): Python's sqlite3 raised
+    # UnicodeDecodeError reading sqlite_master, an unexpected failure with a traceback file
+    log = write_bag(tmp_path / "names.db3", BagSpec(frames=30, objects=OBJECTS), "db3")
+    data = bytearray(log.read_bytes())
+    table = re.search(rb"table(\w+?)\1", bytes(data[:4096]))  # type, name, tbl_name
+    assert table is not None
+    data[table.start() + len(b"table")] = 0xD9  # the name's first byte: no UTF-8 starts so
+    log.write_bytes(bytes(data))
+    good = good_log(tmp_path)
+    run = run_cli([str(log), str(good)], tmp_path / "out")
+    assert_partial(run, log, good, "SQLite cannot read it (UnicodeDecodeError")

@@ -233,7 +233,7 @@ def _open_db3(path: Path) -> Container:
         missing = sqlite_pages_missing(path)  # a cut file opens, and fails past the cut
         if missing:
             raise sqlite3.DatabaseError(f"{missing} pages missing at the end")
-    except sqlite3.Error as err:
+    except (sqlite3.Error, UnicodeDecodeError) as err:  # a name in the schema not UTF-8
         why = f"SQLite cannot read it ({brief(err)})"
         error = IngestError(f"{path}: damaged SQLite file: {brief(err)}")
         return _recovered(error, lambda: recover_db3(path, why))
