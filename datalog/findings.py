@@ -67,8 +67,9 @@ class Finding:
 class FrameVerdict:
     """Per frame and claim stream: what was claimed, what the rules inferred, the correction.
 
-    `inferred` is "" where no rule applies; `corrected` is the claim where the logic is silent
-    or agrees, the inferred value where they disagree (the paper's step 5: the logic wins).
+    `inferred` is "" where no rule infers a value; `corrected` is the inferred value wherever
+    there is one, else the claim (the paper's step 5: where logic and claim disagree, the
+    logic wins). The fields after `corrected` are optional (docs/findings.md, frames.csv).
     """
 
     frame: int
@@ -77,3 +78,26 @@ class FrameVerdict:
     claimed: str
     inferred: str
     corrected: str
+    time_s: float | None = None  # seconds into the log
+    reasoned: bool = True  # False: the reasoning did not run on this frame (the gate)
+    light_id: int | None = None  # the light the stream claims on this frame (light streams)
+    objects: int | None = None  # how many objects the stream lists on this frame
+    obstacle_x_m: float | None = None  # the estimated obstacle the stream lacks (map frame)
+    obstacle_y_m: float | None = None
+
+
+@dataclass(frozen=True)
+class ClaimStream:
+    """One audited claim stream, frame by frame over the whole log (the pipeline's projection
+    of its table, so the reasoning floor can list every frame, reasoned on or not).
+
+    `kind` is "light" (a traffic-light stream: `claimed` holds its state per frame, "none"
+    where it claims no light) or "objects" (an object list: its claim is that no obstacle
+    other than the listed ones is there, `ObstacleClaim.NONE` on every frame).
+    """
+
+    source: str
+    kind: str
+    claimed: tuple[str, ...]
+    light_ids: tuple[int, ...] | None = None  # per frame, 0 where none (light streams)
+    objects: tuple[int, ...] | None = None  # per frame (object streams)

@@ -21,7 +21,7 @@ import numpy as np
 from datalog.engine import Row
 from datalog.errors import RuleError
 from datalog.evidence import generic_evidence
-from datalog.findings import Finding, FrameVerdict
+from datalog.findings import ClaimStream, Finding, FrameVerdict
 from datalog.pack import FactIndex, RulePack, RuleSpec
 from datalog.reason import Derivations, Violation
 from datalog.template import TemplateFault, fill_template
@@ -182,23 +182,84 @@ def frame_verdicts(
     derivations: Derivations,
     facts: Mapping[str, Sequence[Row]],
     stamps_ns: np.ndarray,
+    streams: Sequence[ClaimStream] | None = None,
+    *,
+    reasoned: Sequence[int] | None = None,
+    findings: Sequence[Finding] = (),
 ) -> list[FrameVerdict]:
-    """Per light-claim fact: claimed, inferred ("" where no rule applies), corrected.
+    """Per frame and claim stream: claimed, inferred ("" where no rule infers), corrected.
 
-    The logic wins only where a violation rule fired on that frame and source; where the
-    logic is silent or consistent (a yellow claim during an inferred red) the claim stands.
+    The logic wins wherever it infers a value (`corrected` is then the inferred value, also
+    where the pack's exceptions keep the claim from being a violation: a light that turns a
+    moment later, a claim that lags the light); elsewhere the claim stands. A light stream's
+    inferred value is the one a violation on that frame and stream names, else the frame's
+    inferred light state; an object stream's is the one its violations name.
+
+    With `streams` every frame of every stream gets a row (`reasoned`: the frames the
+    reasoning ran on, None for all); without them, one row per `claim_light` fact, as before.
+    `findings` fill the estimated obstacle position on the frames of the findings that give
+    one.
     """
-    inferred = derivations.inferred_light()
-    states = {s.value for s in LightState}
-    contradicted = {
-        (v.frame, v.source): v.inferred for v in derivations.violations() if v.inferred in states
+    inferred_light = derivations.inferred_light()
+    violated: dict[tuple[int, str], str] = {
+        (v.frame, v.source): v.inferred for v in derivations.violations() if v.inferred
     }
+    if streams is None:
+        states = {s.value for s in LightState}
+        verdicts = []
+        for row in sorted(facts.get("claim_light", ()), key=lambda r: (int(r[0]), str(r[1]))):
+            frame, source, claimed = int(row[0]), str(row[1]), str(row[2])
+            logic = violated.get((frame, source), "")
+            logic = logic if logic in states else inferred_light.get(frame, "")
+            verdicts.append(
+                FrameVerdict(
+                    frame, _stamp(stamps_ns, frame), source, claimed, logic, logic or claimed
+                )
+            )
+        return verdicts
+    n = len(stamps_ns)
+    on = None if reasoned is None else {int(f) for f in reasoned}
+    where = _obstacle_positions(findings)
     verdicts = []
-    for row in sorted(facts.get("claim_light", ()), key=lambda r: (int(r[0]), str(r[1]))):
-        frame, source, claimed = int(row[0]), str(row[1]), str(row[2])
-        logic = inferred.get(frame, "")
-        corrected = contradicted.get((frame, source), claimed)
-        verdicts.append(
-            FrameVerdict(frame, _stamp(stamps_ns, frame), source, claimed, logic, corrected)
-        )
-    return verdicts
+    for stream in sorted(streams, key=lambda s: s.source):
+        if len(stream.claimed) != n:
+            raise RuleError(
+                f"claim stream {stream.source}: {len(stream.claimed)} frames of claims, "
+                f"the log has {n}"
+            )
+        light = stream.kind == "light"
+        for frame in range(n):
+            logic = violated.get((frame, stream.source), "")
+            if light and not logic:
+                logic = inferred_light.get(frame, "")
+            claimed = stream.claimed[frame]
+            light_id = stream.light_ids[frame] if stream.light_ids is not None else 0
+            x_y = where.get((frame, stream.source)) if logic else None
+            verdicts.append(
+                FrameVerdict(
+                    frame,
+                    int(stamps_ns[frame]),
+                    stream.source,
+                    claimed,
+                    logic,
+                    logic or claimed,
+                    time_s=_into_log_s(stamps_ns, frame),
+                    reasoned=on is None or frame in on,
+                    light_id=int(light_id) if light and light_id else None,
+                    objects=None if stream.objects is None else int(stream.objects[frame]),
+                    obstacle_x_m=None if x_y is None else x_y[0],
+                    obstacle_y_m=None if x_y is None else x_y[1],
+                )
+            )
+    return sorted(verdicts, key=lambda v: (v.frame, v.source))
+
+
+def _obstacle_positions(findings: Sequence[Finding]) -> dict[tuple[int, str], tuple[float, float]]:
+    """(frame, source) -> the estimated obstacle position of the finding covering it."""
+    out: dict[tuple[int, str], tuple[float, float]] = {}
+    for f in findings:
+        if f.obstacle_x_m is None or f.obstacle_y_m is None:
+            continue
+        for frame in range(f.first_frame, f.last_frame + 1):
+            out.setdefault((frame, f.source), (f.obstacle_x_m, f.obstacle_y_m))
+    return out

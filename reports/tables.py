@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from datalog.findings import FINDING_COLUMNS, FINDING_COLUMNS_V1, Finding
+from datalog.findings import FINDING_COLUMNS, FINDING_COLUMNS_V1, Finding, FrameVerdict
 from datalog.vocab import Severity
 from reports.errors import ReportError
 from reports.model import BagReport
@@ -25,7 +25,20 @@ from reports.registry import WriteOptions, register_writer
 FINDINGS_CSV = "findings.csv"
 FRAMES_CSV = "frames.csv"
 CHAIN_SEP = " > "
-FRAME_COLUMNS: tuple[str, ...] = ("frame", "stamp_ns", "source", "claimed", "inferred", "corrected")
+FRAME_COLUMNS: tuple[str, ...] = (
+    "frame",
+    "stamp_ns",
+    "source",
+    "claimed",
+    "inferred",
+    "corrected",
+    "time_s",
+    "reasoned",
+    "light_id",
+    "objects",
+    "obstacle_x_m",
+    "obstacle_y_m",
+)
 
 _INT_COLUMNS = ("first_frame", "last_frame", "start_ns", "end_ns")
 _STRING_COLUMNS = ("bag", "rule_id", "source", "claimed", "inferred", "explanation", "light_id")
@@ -105,6 +118,28 @@ def finding_row(f: Finding, where: str) -> list[str]:
     return [values[c] for c in FINDING_COLUMNS]
 
 
+def _optional_int(value: int | None) -> str:
+    return "" if value is None else str(int(value))
+
+
+def frame_row(v: FrameVerdict) -> list[str]:
+    """One frames.csv row, in FRAME_COLUMNS order."""
+    return [
+        str(int(v.frame)),
+        str(int(v.stamp_ns)),
+        v.source,
+        v.claimed,
+        v.inferred,
+        v.corrected,
+        "" if v.time_s is None else f"{v.time_s:.3f}",
+        "1" if v.reasoned else "0",
+        _optional_int(v.light_id),
+        _optional_int(v.objects),
+        _optional_float(v.obstacle_x_m),
+        _optional_float(v.obstacle_y_m),
+    ]
+
+
 def _csv_text(header: Sequence[str], rows: Iterable[Sequence[str]]) -> str:
     buf = io.StringIO(newline="")
     # RFC 4180 line ends: with "\r\n" as terminator the csv module quotes every field holding
@@ -136,11 +171,9 @@ def write_findings_csv(folder: Path, report: BagReport, options: WriteOptions) -
 
 @register_writer("frames")
 def write_frames_csv(folder: Path, report: BagReport, options: WriteOptions) -> list[Path]:
-    """frames.csv: per frame and claim stream, the claim, the inference and the correction."""
-    rows = (
-        [str(int(v.frame)), str(int(v.stamp_ns)), v.source, v.claimed, v.inferred, v.corrected]
-        for v in report.verdicts
-    )
+    """frames.csv: per frame and claim stream, the claim, the inference and the correction
+    (every frame of every audited claim stream; columns in docs/findings.md)."""
+    rows = (frame_row(v) for v in report.verdicts)
     write_text(folder / FRAMES_CSV, _csv_text(FRAME_COLUMNS, rows))
     return [Path(FRAMES_CSV)]
 

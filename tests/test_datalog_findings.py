@@ -89,7 +89,7 @@ def test_obstacle_finding_names_the_cluster() -> None:
     assert finding.evidence["junction_dist_m_min"] == 80.0
 
 
-def test_frame_verdicts_correct_only_where_the_logic_disagrees() -> None:
+def test_frame_verdicts_take_the_logic_wherever_it_infers() -> None:
     facts = merge(red_queue_scene(10, 14, claim="green"), red_queue_scene(15, 19, claim="yellow"))
     facts["claim_light"].append((30, LABELS, "green"))  # nothing inferred there
     der = reason(facts, [load_pack("traffic_light")])
@@ -99,7 +99,9 @@ def test_frame_verdicts_correct_only_where_the_logic_disagrees() -> None:
         "red",
         "red",
     )
-    assert (verdicts[15].inferred, verdicts[15].corrected) == ("red", "yellow")
+    # no rule calls a yellow claim under an inferred red a violation, but where the logic
+    # infers a state it wins (issue 15, item 2): frames.csv's corrected is the logic's value
+    assert (verdicts[15].inferred, verdicts[15].corrected) == ("red", "red")
     assert (verdicts[30].inferred, verdicts[30].corrected) == ("", "green")
     assert verdicts[10].stamp_ns == int(STAMPS[10])
 

@@ -41,7 +41,8 @@ def test_offline_claims_are_audited_like_any_source(evaluated: Path) -> None:
     frames = pd.read_csv(evaluated / "clean_grid" / "frames.csv")
     offline = frames[frames["source"] == "offline/traffic_light"]
     assert len(offline) > 0
-    assert set(offline["claimed"]) <= {"red", "green"}  # the model's binary claim
+    assert set(offline["claimed"]) <= {"red", "green", "none"}  # the model's binary claim
+    assert len(offline) == summary["frames_total"]  # every frame, "none" where no light
 
 
 def test_frame_tables_have_both_modes_and_all_three_systems(evaluated: Path) -> None:
@@ -191,7 +192,7 @@ def test_not_red_gate_reasons_only_where_the_model_says_not_red(tmp_path: Path) 
     assert nr["invocation"]["claims"] == "not_red" and every["invocation"]["claims"] == "all"
     assert 0 < nr["frames_reasoned"] < every["frames_reasoned"]
     frames = pd.read_csv(tmp_path / "nr" / "clean_grid" / "frames.csv")
-    offline = frames[frames["source"] == "offline/traffic_light"]
+    offline = frames[(frames["source"] == "offline/traffic_light") & (frames["reasoned"] == 1)]
     assert len(offline) and (offline["claimed"] != "red").all()  # no red claim was checked
     report = (tmp_path / "nr" / "clean_grid" / "report.md").read_text()
     assert "threshold and the model claims not red)" in report

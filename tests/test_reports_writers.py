@@ -130,7 +130,8 @@ def test_frames_csv_columns_and_values(tmp_path: Path) -> None:
     rows = _csv_rows(tmp_path / "town01" / "frames.csv")
     assert tuple(rows[0]) == FRAME_COLUMNS
     assert len(rows) == 1 + len(report.verdicts)
-    assert rows[2] == ["1", "100000000", "/labels/traffic_light", "green", "red", "red"]
+    assert rows[2][:6] == ["1", "100000000", "/labels/traffic_light", "green", "red", "red"]
+    assert rows[2][6:] == ["", "1", "", "", "", ""]  # the optional columns: not given here
 
 
 def test_summary_json_is_the_summary(tmp_path: Path) -> None:

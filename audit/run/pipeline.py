@@ -31,6 +31,7 @@ from audit.run.claims import (
     weights_dir,
     without_camera,
 )
+from audit.run.streams import claim_streams
 from audit.run.summary import bag_summary, count_at_or_above
 from audit.signals import build_clusters, build_events, build_facts
 from audit.signals.tracks import frame_period_s
@@ -159,7 +160,14 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     stamps = tables.stamps_ns
     gap = merge_gap_frames(cfg.report.merge_gap_s, frame_period_s(tables))
     findings = build_findings(tables.bag, derivations, stamps, facts, s.packs, gap_frames=gap)
-    verdicts = frame_verdicts(derivations, facts, stamps)
+    verdicts = frame_verdicts(
+        derivations,
+        facts,
+        stamps,
+        claim_streams(tables),
+        reasoned=None if frames is None else frames.tolist(),
+        findings=findings,
+    )
     clock.lap("findings")
 
     scenes = _scenes(tables, findings, cfg, s.clusters, s.events) if cfg.report.birdseye else {}
