@@ -180,6 +180,7 @@ class ReportConfig:
     min_severity: str = "warning"  # findings below it do not count for the exit code
     birdseye: bool = True
     max_pictures: int = 50
+    clips: bool = True  # an animated GIF of the seconds around each pictured finding
     # Firings of one rule on one claim source with at most this many seconds without a firing
     # between them make one finding (its coverage says how much of the span fired). 0: every
     # gap splits. Flickering claims (an offline model's) otherwise give one finding per blip.

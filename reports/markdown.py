@@ -6,9 +6,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from datalog.findings import Finding
-from reports.birdseye import write_scene_png
+from reports.birdseye import scene_caption, write_scene_png
+from reports.clips import write_clip
 from reports.escape import md_code, md_text
-from reports.model import BagReport, summary_counts
+from reports.model import BagReport, Scene, summary_counts
 from reports.registry import WriteOptions, register_writer
 from reports.tables import CHAIN_SEP, FINDINGS_CSV, write_text
 
@@ -18,6 +19,10 @@ IMG_DIR = "img"
 
 def picture_name(index: int) -> str:
     return f"{IMG_DIR}/finding_{index}.png"
+
+
+def clip_name(index: int) -> str:
+    return f"{IMG_DIR}/finding_{index}.gif"
 
 
 def _seconds(ns: int) -> str:
@@ -168,7 +173,27 @@ def _explanation(text: str) -> list[str]:
     return [f"> {md_text(line)}" if line else ">" for line in text.split("\n")]
 
 
-def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> list[str]:
+def _picture_lines(n: int, picture: str, scene: Scene | None, clip: str | None) -> list[str]:
+    lines = [f"![bird's-eye view of finding {n}]({picture})", ""]
+    if scene is not None:
+        when = f"frame {scene.frame}"
+        if scene.time_s is not None:
+            when += f", {scene.time_s:.1f} s into the log"
+        why = f": {md_text(scene.why)}" if scene.why else ""
+        lines += [f"The picture shows {when}{why}.", ""]
+    if clip is not None:
+        lines += [f"Clip of the seconds around it: [{clip}]({clip})", ""]
+    return lines
+
+
+def _incident(
+    n: int,
+    f: Finding,
+    picture: str | None,
+    missing_note: str,
+    scene: Scene | None = None,
+    clip: str | None = None,
+) -> list[str]:
     chain = CHAIN_SEP.join(f.chain) if f.chain else "(none recorded)"
     lines = [
         f"### {n}. {md_code(f.rule_id)} on {md_code(f.source)}",
@@ -185,7 +210,7 @@ def _incident(n: int, f: Finding, picture: str | None, missing_note: str) -> lis
         "",
     ]
     if picture is not None:
-        lines += [f"![bird's-eye view of finding {n}]({picture})", ""]
+        lines += _picture_lines(n, picture, scene, clip)
     elif missing_note:
         lines += [f"_{missing_note}_", ""]
     return lines
@@ -201,16 +226,24 @@ def _missing_picture_note(index: int, options: WriteOptions) -> str:
 
 @register_writer("markdown")
 def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> list[Path]:
-    """report.md and its pictures img/finding_<n>.png (n: the finding's 0-based index)."""
+    """report.md, its pictures img/finding_<n>.png and clips img/finding_<n>.gif (n: the
+    finding's 0-based index)."""
     written: list[Path] = []
     pictures: dict[int, str] = {}
+    clips: dict[int, str] = {}
     with_scene = [i for i in range(len(report.findings)) if i in report.scenes]
     if options.birdseye:
         for i in with_scene[: max(options.max_pictures, 0)]:
             name = picture_name(i)
-            write_scene_png(folder / name, report.scenes[i])
+            scene = report.scenes[i]
+            caption = scene_caption(i, report.findings[i], scene)
+            write_scene_png(folder / name, scene, caption=caption)
             pictures[i] = name
             written.append(Path(name))
+            if options.clips and report.clips.get(i):
+                write_clip(folder / clip_name(i), i, report.findings[i], report.clips[i])
+                clips[i] = clip_name(i)
+                written.append(Path(clip_name(i)))
     lines = [f"# Audit report: {md_text(report.bag)}", ""]
     lines += _summary_section(report)
     lines += _coverage_section(report.summary)
@@ -229,7 +262,14 @@ def write_markdown(folder: Path, report: BagReport, options: WriteOptions) -> li
     lines.append(f"Machine-readable: [{FINDINGS_CSV}]({FINDINGS_CSV}).")
     lines.append("")
     for i, f in enumerate(report.findings):
-        lines += _incident(i, f, pictures.get(i), _missing_picture_note(i, options))
+        lines += _incident(
+            i,
+            f,
+            pictures.get(i),
+            _missing_picture_note(i, options),
+            report.scenes.get(i),
+            clips.get(i),
+        )
     write_text(folder / REPORT_MD, "\n".join(lines))
     return [Path(REPORT_MD), *written]
 

@@ -44,9 +44,19 @@ class BoxKind(StrEnum):
 
     VEHICLE = "vehicle"
     PEDESTRIAN = "pedestrian"
-    OTHER = "other"  # animals, debris, unclassified road users
+    OTHER = "other"  # unclassified road users
     CLAIMED = "claimed"  # an object the audited claim stream reports
     MISSING = "missing"  # an object the evidence implies but the claim stream lacks
+    ANIMAL = "animal"  # a small unknown object (derived_object_msgs UNKNOWN_SMALL): an animal
+    OBSTACLE = "obstacle"  # a medium or big unknown object, a barrier: debris, a blockage
+
+
+class BoxRole(StrEnum):
+    """What a box is to the finding (sets its outline in the picture)."""
+
+    NONE = ""
+    WITNESS = "witness"  # a vehicle the finding's evidence names (the lead, ...)
+    MEMBER = "cluster member"  # a member of a cluster the finding's evidence names
 
 
 @dataclass(frozen=True)
@@ -61,12 +71,22 @@ class SceneBox:
     width_m: float
     kind: BoxKind = BoxKind.VEHICLE
     highlighted: bool = False  # a witness named in the finding's evidence
+    role: BoxRole = BoxRole.NONE  # witness or cluster member (role WITNESS when only highlighted)
+    speed_mps: float = 0.0
+    trail: tuple[tuple[float, float], ...] = ()  # its recent positions, oldest first
+
+    @property
+    def shown_role(self) -> BoxRole:
+        if self.role != BoxRole.NONE:
+            return BoxRole(self.role)
+        return BoxRole.WITNESS if self.highlighted else BoxRole.NONE
 
 
 # eq=False: numpy arrays do not compare to one bool; scenes are compared by identity.
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """The world around the ego at a finding's first frame, for one bird's-eye picture."""
+    """The world around the ego at one frame of a finding (the frame that carries its
+    contradiction for the picture, each frame of its clip), for one bird's-eye picture."""
 
     frame: int
     stamp_ns: int
@@ -79,7 +99,13 @@ class Scene:
     region: np.ndarray | None = None  # (4, 2) corners of an obstacle finding's search region
     ego_length_m: float = 4.6
     ego_width_m: float = 2.0
-    view_half_m: float = 50.0  # the picture shows ego ± this many metres
+    view_half_m: float = 50.0  # the picture shows the centre ± this many metres
+    time_s: float | None = None  # seconds into the log
+    ego_trail: tuple[tuple[float, float], ...] = ()  # the ego's recent positions, oldest first
+    traffic: np.ndarray | None = None  # (n, 2) where road users drove around then: the roads
+    obstacle_xy: tuple[float, float] | None = None  # the finding's estimated obstacle
+    centre_xy: tuple[float, float] | None = None  # the picture's centre; None: the ego
+    why: str = ""  # why this frame was chosen, said in the report
 
 
 @dataclass(frozen=True)
@@ -92,6 +118,7 @@ class BagReport:
     verdicts: Sequence[FrameVerdict] = ()
     scenes: Mapping[int, Scene] = field(default_factory=dict)  # finding index -> scene
     summary: Mapping[str, object] = field(default_factory=dict)  # JSON-able, see module doc
+    clips: Mapping[int, Sequence[Scene]] = field(default_factory=dict)  # index -> clip frames
 
 
 def summary_counts(findings: Sequence[Finding]) -> dict[str, object]:

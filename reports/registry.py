@@ -16,6 +16,7 @@ class WriteOptions:
 
     birdseye: bool = True  # draw img/finding_<n>.png for report.md
     max_pictures: int = 50  # at most this many pictures; the report says when it capped
+    clips: bool = True  # write img/finding_<n>.gif, the seconds around each pictured finding
 
 
 # A writer writes its files into `folder` (a fresh temporary folder) and returns their paths

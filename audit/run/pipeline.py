@@ -170,7 +170,9 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
     )
     clock.lap("findings")
 
-    scenes = _scenes(tables, findings, cfg, s.clusters, s.events) if cfg.report.birdseye else {}
+    scenes, clips = (
+        _scenes(tables, findings, cfg, s.clusters, s.events) if cfg.report.birdseye else ({}, {})
+    )
     clock.lap("scenes")
 
     n_reasoned = tables.n_frames if frames is None else len(frames)
@@ -195,6 +197,7 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
         findings=tuple(findings),
         verdicts=tuple(verdicts),
         scenes=scenes,
+        clips=clips,
         summary=summary,
     )
     return AuditResult(
@@ -208,7 +211,9 @@ def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progres
 
 
 def write_options(cfg: AuditConfig) -> WriteOptions:
-    return WriteOptions(birdseye=cfg.report.birdseye, max_pictures=cfg.report.max_pictures)
+    return WriteOptions(
+        birdseye=cfg.report.birdseye, max_pictures=cfg.report.max_pictures, clips=cfg.report.clips
+    )
 
 
 def rule_packs(cfg: AuditConfig) -> list[Any]:
@@ -246,8 +251,10 @@ def _scenes(
     cfg: AuditConfig,
     clusters: pd.DataFrame,
     events: pd.DataFrame,
-) -> dict[int, Any]:
-    from audit.scenes import scene_at
+) -> tuple[dict[int, Any], dict[int, Any]]:
+    """The picture's scene of each finding (up to the cap) and, with `[report] clips`, the
+    scenes of its clip."""
+    from audit.scenes import SceneBuilder
     from audit.signals.obstacle_facts import region_corners, swerve_table, with_swerves
     from audit.signals.tracks import frame_period_s, frames_for
 
@@ -257,7 +264,8 @@ def _scenes(
         hold = frames_for(cfg.signals.obstacle_hold_s, frame_period_s(tables))
         clusters = with_swerves(clusters, swerve_table(tables, events, clusters, cfg.signals, hold))
     by_id = {int(c["cluster_id"]): c for _, c in clusters.iterrows()}
-    out = {}
+    builder = SceneBuilder(tables, clusters)
+    out, clips = {}, {}
     for i, f in enumerate(findings[: cfg.report.max_pictures]):
         region = None
         if f.rule_id.startswith("obstacle."):
@@ -266,5 +274,7 @@ def _scenes(
             hits = [by_id[int(c)] for c in cluster_ids if int(c) in by_id]
             if hits:
                 region = region_corners(hits[0], cfg.signals)
-        out[i] = scene_at(tables, f, region=region)
-    return out
+        out[i] = builder.picture(f, region=region)
+        if cfg.report.clips:
+            clips[i] = builder.clip(f, out[i])
+    return out, clips
