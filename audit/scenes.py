@@ -270,7 +270,10 @@ class SceneBuilder:
         why: str = "",
         traffic: np.ndarray | None = None,
         view_half_m: float = 50.0,
+        centre_xy: tuple[float, float] | None = None,
     ) -> Scene:
+        """The scene at `frame`; `centre_xy` fixes the view (centre and `view_half_m`), else
+        it follows the ego (widened to the estimated obstacle and region where there is one)."""
         n = len(self.stamps)
         frame = min(max(int(frame), 0), n - 1)
         ex, ey, eyaw = (float(v) for v in self.ego[frame])
@@ -280,8 +283,8 @@ class SceneBuilder:
             if finding.obstacle_x_m is not None and finding.obstacle_y_m is not None
             else None
         )
-        centre = (ex, ey)
-        if obstacle is not None:
+        centre = (ex, ey) if centre_xy is None else centre_xy
+        if obstacle is not None and centre_xy is None:
             # between the ego and the estimated obstacle, wide enough for both (and the region)
             centre = ((ex + obstacle[0]) / 2.0, (ey + obstacle[1]) / 2.0)
             pts = [np.array([[ex, ey], obstacle])]
@@ -340,7 +343,7 @@ class SceneBuilder:
             ego_trail=ego_trail,
             traffic=traffic,
             obstacle_xy=obstacle,
-            centre_xy=None if obstacle is None else centre,
+            centre_xy=None if centre == (ex, ey) else centre,
             why=why,
         )
 
@@ -384,6 +387,16 @@ class SceneBuilder:
             return []
         k = self.frames_of(TRAFFIC_S)
         traffic = self.traffic(frames[0] - k, frames[-1] + k)
+        centre, half = None, picture.view_half_m
+        if picture.obstacle_xy is not None:
+            # one view for the whole clip: the ego's path through it, the estimate, the region
+            pts = [self.ego[frames, :2], np.array([picture.obstacle_xy])]
+            if picture.region is not None:
+                pts.append(picture.region)
+            allpts = np.vstack(pts)
+            lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+            centre = (float(lo[0] + hi[0]) / 2.0, float(lo[1] + hi[1]) / 2.0)
+            half = min(float(np.max(hi - lo)) / 2.0 + 10.0, 150.0)
         return [
             self.scene(
                 finding,
@@ -391,7 +404,8 @@ class SceneBuilder:
                 region=picture.region,
                 why=picture.why if f == picture.frame else "",
                 traffic=traffic,
-                view_half_m=picture.view_half_m if picture.obstacle_xy is None else 50.0,
+                view_half_m=half,
+                centre_xy=centre,
             )
             for f in frames
         ]

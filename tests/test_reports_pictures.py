@@ -106,6 +106,10 @@ def test_an_animal_is_drawn_as_an_animal_with_the_cluster_and_the_estimate(
     assert "of the swerving cluster's vehicles within 60 m" in scene.why
     kinds = {b.kind for b in scene.boxes}
     assert BoxKind.ANIMAL in kinds
+    # the clip keeps one view (the ego's path, the estimate, the region), so it does not jump
+    clip = result.report.clips[0]
+    assert len({(s.centre_xy, s.view_half_m) for s in clip}) == 1
+    assert all(s.obstacle_xy == scene.obstacle_xy for s in clip)
     members = {b.track_id for b in scene.boxes if b.shown_role == BoxRole.MEMBER}
     assert len(members) >= 2
     caption = scene_caption(0, finding, scene)
