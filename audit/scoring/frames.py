@@ -106,7 +106,7 @@ def verdict_series(
     verdicts: Sequence[FrameVerdict], source: str, field: str = "corrected"
 ) -> pd.Series:
     """Per-frame values of one claim stream from frame verdicts: "claimed" is the baseline,
-    "corrected" the hybrid (the logic wins where it disagrees)."""
+    "corrected" the hybrid (the logic's value wherever it infers one)."""
     if field not in ("claimed", "inferred", "corrected"):
         raise EvaluationError(f"verdict_series: field {field!r} is not claimed/inferred/corrected")
     rows = {v.frame: str(getattr(v, field)) for v in verdicts if v.source == source}
@@ -146,8 +146,8 @@ def light_frame_rows(
 
     Baseline and hybrid are scored on every frame of the bag ("none": no light governs, which
     counts as not red); the logic only on the frames where it infers a state (the paper's
-    "frames in which the logic applies"). The hybrid is the model's claim, corrected where the
-    rules found it inconsistent.
+    "frames in which the logic applies"). The hybrid is the model's claim where the logic
+    infers nothing, the logic's value where it infers one (frames.csv's `corrected`).
     """
     hybrid = offline.copy()
     corrected = verdict_series(verdicts, source, "corrected")
