@@ -86,6 +86,12 @@ def setup(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("sim.bag"), help="output bag path")
     p.add_argument("--image-size", default="256x192", help="camera WIDTHxHEIGHT (default 256x192)")
     p.add_argument("--no-camera", action="store_true", help="skip the camera topic")
+    p.add_argument(
+        "--surround",
+        action="store_true",
+        help="add the six surround cameras (-120..180 deg, 90 deg FOV, 128x96), their "
+        "CameraInfo, /tf_static and the bird's-eye truth /ground_truth/bev",
+    )
     w = p.add_argument_group("world (defaults reproduce earlier logs; docs/simulate.md)")
     w.add_argument(
         "--light-layout",
@@ -198,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         tracker_noise=tracker_noise_from_text(args.tracker_noise),
         step_s=_step(args.rate_hz),
         randomize=args.randomize,
+        surround=args.surround,
     )
 
     def progress(msg: str) -> None:

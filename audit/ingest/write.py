@@ -49,6 +49,8 @@ class Kind(StrEnum):
     JUNCTIONS = "audit_msgs/msg/JunctionArray"
     LIGHT_CLAIM = "audit_msgs/msg/TrafficLightClaim"
     COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+    CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+    TF = "tf2_msgs/msg/TFMessage"
 
 
 # ---- plain records (map frame, metres, radians, nanoseconds) ----
@@ -143,6 +145,35 @@ class CompressedImageRecord:
     frame_id: str = "ego_vehicle/rgb_front"
 
 
+@dataclass(frozen=True)
+class CameraInfoRecord:
+    """A pinhole camera without distortion (`plumb_bob`, D all zero)."""
+
+    width: int
+    height: int
+    f_px: float
+    cx: float
+    cy: float
+    frame_id: str
+
+
+@dataclass(frozen=True)
+class TransformRecord:
+    """`child` in `parent`: a translation and a yaw about z (the surround rig has no pitch)."""
+
+    parent: str
+    child: str
+    x_m: float
+    y_m: float
+    z_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class TfRecord:
+    transforms: tuple[TransformRecord, ...]
+
+
 Record = (
     OdometryRecord
     | VehicleInfoRecord
@@ -152,6 +183,8 @@ Record = (
     | JunctionsRecord
     | LightClaimRecord
     | CompressedImageRecord
+    | CameraInfoRecord
+    | TfRecord
 )
 
 _RECORD_KIND: dict[type, Kind] = {
@@ -163,6 +196,8 @@ _RECORD_KIND: dict[type, Kind] = {
     JunctionsRecord: Kind.JUNCTIONS,
     LightClaimRecord: Kind.LIGHT_CLAIM,
     CompressedImageRecord: Kind.COMPRESSED_IMAGE,
+    CameraInfoRecord: Kind.CAMERA_INFO,
+    TfRecord: Kind.TF,
 }
 
 CONTAINERS = (".bag", ".mcap")
@@ -478,6 +513,50 @@ def _compressed(b: _Builders, stamp_ns: int, r: Any) -> Any:
     )
 
 
+def _camera_info(b: _Builders, stamp_ns: int, r: Any) -> Any:
+    k = np.array([r.f_px, 0.0, r.cx, 0.0, r.f_px, r.cy, 0.0, 0.0, 1.0], dtype=np.float64)
+    p = np.array([r.f_px, 0.0, r.cx, 0.0, 0.0, r.f_px, r.cy, 0.0, 0.0, 0.0, 1.0, 0.0])
+    roi = b.cls("sensor_msgs/msg/RegionOfInterest")(
+        x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+    )
+    names = ("D", "K", "R", "P") if b.ros1 else ("d", "k", "r", "p")
+    arrays = dict(
+        zip(
+            names,
+            (np.zeros(5, dtype=np.float64), k, np.eye(3).ravel(), p.astype(np.float64)),
+            strict=True,
+        )
+    )
+    return b.cls("sensor_msgs/msg/CameraInfo")(
+        header=_header(b, stamp_ns, r.frame_id),
+        height=r.height,
+        width=r.width,
+        distortion_model="plumb_bob",
+        binning_x=0,
+        binning_y=0,
+        roi=roi,
+        **arrays,
+    )
+
+
+def _tf(b: _Builders, stamp_ns: int, r: Any) -> Any:
+    stamped = b.cls("geometry_msgs/msg/TransformStamped")
+    out = []
+    for t in r.transforms:
+        rotation = b.cls("geometry_msgs/msg/Quaternion")(
+            x=0.0, y=0.0, z=math.sin(t.yaw_rad / 2.0), w=math.cos(t.yaw_rad / 2.0)
+        )
+        transform = b.cls("geometry_msgs/msg/Transform")(
+            translation=_vec3(b, t.x_m, t.y_m, t.z_m), rotation=rotation
+        )
+        out.append(
+            stamped(
+                header=_header(b, stamp_ns, t.parent), child_frame_id=t.child, transform=transform
+            )
+        )
+    return b.cls("tf2_msgs/msg/TFMessage")(transforms=out)
+
+
 _BUILD: dict[Kind, Any] = {
     Kind.ODOMETRY: _odometry,
     Kind.VEHICLE_INFO: _vehicle_info,
@@ -487,4 +566,6 @@ _BUILD: dict[Kind, Any] = {
     Kind.JUNCTIONS: _junctions,
     Kind.LIGHT_CLAIM: _light_claim,
     Kind.COMPRESSED_IMAGE: _compressed,
+    Kind.CAMERA_INFO: _camera_info,
+    Kind.TF: _tf,
 }

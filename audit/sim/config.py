@@ -230,6 +230,9 @@ class SimConfig:
     yellow_s: float | None = None  # None: the network's own (netgenerate: 3 s)
     tracker_noise: TrackerNoise = field(default_factory=TrackerNoise)
     randomize: bool = False  # sample every world axis from the seed (audit.sim.variety)
+    # the paper's six surround cameras and the bird's-eye truth (audit.sim.surround); off
+    # leaves the log byte-identical to one written before the option existed
+    surround: bool = False
 
     def validated(self) -> SimConfig:
         """Self, after checking every closed choice and range (SimulationError names the key)."""

@@ -28,6 +28,13 @@ from audit.sim.config import Scenario, SimConfig, manifest_path
 from audit.sim.inject import Labels, inject, write_manifest
 from audit.sim.network import Junction, build_network, read_junctions
 from audit.sim.render import Renderer
+from audit.sim.surround import (
+    RoadRaster,
+    add_surround_topics,
+    read_road_raster,
+    render_surround,
+    write_surround_frame,
+)
 from audit.sim.tracker import tracker_objects
 from audit.sim.truth import behaviours_path, truth_events, write_behaviours
 from audit.sim.variety import randomized, world_path, write_world
@@ -64,12 +71,14 @@ def simulate(cfg: SimConfig, progress: Progress | None = None) -> list[Path]:
         net = build_network(cfg, Path(tmp))
         junctions = read_junctions(net)
         trace = run_world(cfg, net, say, Path(tmp))
+        road = read_road_raster(net) if cfg.surround else None
     labels = inject(trace, cfg)
     images = _render_all(cfg, trace, say) if cfg.camera else []
+    surround = _render_surround(cfg, trace, road, say) if road is not None else None
     written: list[Path] = []
     for path in targets:
         say(f"writing {path}")
-        _write_bag(path, cfg, trace, labels, junctions, images)
+        _write_bag(path, cfg, trace, labels, junctions, images, surround)
         written.append(path)
     written.append(write_manifest(manifest_path(targets[0]), trace, labels))
     written.append(write_behaviours(behaviours_path(targets[0]), truth_events(trace)))
@@ -93,6 +102,13 @@ def _render_all(cfg: SimConfig, trace: Trace, say: Progress) -> list[bytes]:
     return [r.render(k, f, lanes) for k, f in enumerate(trace.frames)]
 
 
+def _render_surround(
+    cfg: SimConfig, trace: Trace, road: RoadRaster, say: Progress
+) -> tuple[list[list[bytes]], list[bytes]]:
+    say("rendering the six surround cameras and the bird's-eye truth")
+    return render_surround(road, trace.frames, cfg.seed, cfg.jpeg_quality)
+
+
 def _write_bag(
     path: Path,
     cfg: SimConfig,
@@ -100,12 +116,15 @@ def _write_bag(
     labels: Labels,
     junctions: list[Junction],
     images: list[bytes],
+    surround: tuple[list[list[bytes]], list[bytes]] | None = None,
 ) -> None:
     with BagWriter(path, compress=cfg.compress) as w:
         for role, kind, latched in TOPICS:
             if role is Role.CAMERA_COMPRESSED and not images:
                 continue
             w.add_topic(T[role], kind, latched=latched)
+        if surround is not None:
+            add_surround_topics(w, trace.frames[0].stamp_ns)
         t0 = trace.frames[0].stamp_ns
         w.write(T[Role.EGO_INFO], t0, VehicleInfoRecord(EGO_ID, trace.ego_type))
         w.write(T[Role.LIGHT_INFO], t0, _light_info(trace))
@@ -130,6 +149,8 @@ def _write_bag(
             w.write(T[Role.LABEL_LIGHT], ns, _claim(f, int(labels.light_state[k])))
             if images:
                 w.write(T[Role.CAMERA_COMPRESSED], ns, CompressedImageRecord(images[k]))
+            if surround is not None:
+                write_surround_frame(w, ns, surround[0][k], surround[1][k])
 
 
 def _odometry(f: Frame) -> OdometryRecord:
