@@ -171,6 +171,9 @@ class PerceptionConfig:
     light_model: str = "tl_evidential"
     behaviour_source: str = "trajectory"  # "trajectory" | "model"
     behaviour_model: str = "behaviour_resnext"
+    # the bird's-eye model on the six surround cameras (claim stream offline/objects, and the
+    # obstacle gate of --invoke uncertainty); "" does not run it
+    bev_model: str = "bev_lss"
     batch: int = 64
     weights_dir: str = ""  # folder of `audit train --out`; empty: the shipped perception/weights
 

@@ -215,7 +215,28 @@ def run_train(args: argparse.Namespace) -> int:
         raise ConfigError(f"audit train: --ood-weight must be >= 0, got {args.ood_weight}")
     if not args.balance >= 0:  # NaN too
         raise ConfigError(f"audit train: --balance must be >= 0, got {args.balance}")
-    train = TrainConfig(
+    if _is_bev(args.model):
+        from audit.bev import train_bev_command
+
+        train_bev_command(args.model, args.bags, args.out, _train_config(args), stride=args.stride)
+        return 0
+    train_command(
+        args.model,
+        args.bags,
+        args.out,
+        train=_train_config(args),
+        stride=args.stride,
+        labels=args.labels,
+    )
+    return 0
+
+
+def _is_bev(model: str) -> bool:
+    return default_config(model).task is Task.BEV
+
+
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(
         epochs=args.epochs,
         seed=args.seed,
         batch=args.batch,
@@ -226,10 +247,6 @@ def run_train(args: argparse.Namespace) -> int:
         balance=args.balance,
         select=args.select,
     )
-    train_command(
-        args.model, args.bags, args.out, train=train, stride=args.stride, labels=args.labels
-    )
-    return 0
 
 
 @dataclass(frozen=True)

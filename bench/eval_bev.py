@@ -151,14 +151,16 @@ def _ahead(ego: Any, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def evaluate(bag: Path, weights: Path | None) -> dict[str, Any]:
+    import dataclasses
+
     from audit.bev import OFFLINE_OBJECTS_SOURCE, run_bev
     from audit.config import AuditConfig
     from audit.ingest import read_log
-    from audit.ingest.surround import decode_grid, read_bev_truth
+    from audit.ingest.surround import decode_grid, read_bev_truth, read_surround
     from audit.ingest.tables import DEFAULT_TOPICS
     from audit.run.pipeline import audit_bag_modes
     from perception import load_model
-    from perception.bev_train import iou_per_class
+    from perception.bev import camera_names
 
     model = load_model("bev_lss", weights)
     tables = read_log(bag, DEFAULT_TOPICS)
@@ -166,9 +168,6 @@ def evaluate(bag: Path, weights: Path | None) -> dict[str, Any]:
     assert not isinstance(run, str), run
     # IoU per class against the truth, recomputed frame by frame (the grids are large)
     truth_ns, payloads = read_bev_truth(bag)
-    from audit.ingest.surround import read_surround
-    from perception.bev import camera_names
-
     frames = read_surround(bag, camera_names(model.config), truth_ns)
     inter = np.zeros(4)
     union = np.zeros(4)
@@ -180,7 +179,6 @@ def evaluate(bag: Path, weights: Path | None) -> dict[str, Any]:
             union[k] += np.sum((truth == k) | (pred == k))
     names = model.config.label_names
     iou = {n: float(inter[k] / union[k]) if union[k] else math.nan for k, n in enumerate(names)}
-    del iou_per_class
 
     n = tables.n_frames
     ego = tables.ego
@@ -199,8 +197,6 @@ def evaluate(bag: Path, weights: Path | None) -> dict[str, Any]:
         d = np.hypot(g["x_m"] - ob_xy[f, 0], g["y_m"] - ob_xy[f, 1])
         baseline[int(f)] = bool((d <= MATCH_M).any())
     cfg = AuditConfig()
-    import dataclasses
-
     cfg = dataclasses.replace(
         cfg,
         perception=dataclasses.replace(

@@ -22,6 +22,7 @@ CONFIG_VERSION = 1
 class Task(StrEnum):
     TRAFFIC_LIGHT = "traffic_light"  # front-camera image -> red / not red
     BEHAVIOUR = "behaviour"  # bird's-eye raster around a vehicle -> behaviour class
+    BEV = "bev"  # six surround images -> a bird's-eye class grid (perception.bev)
 
 
 ArchValue = int | float | str | bool

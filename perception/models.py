@@ -217,10 +217,17 @@ class BehaviourModel(Model):
         )
 
 
+# wrapper classes of tasks defined in their own modules (perception.bev registers its own on
+# import; perception.zoo imports it before any model is built), so this module imports none
+WRAPPERS: dict[Task, type[Model]] = {}
+
+
 def wrap(net: nn.Module, config: ModelConfig) -> Model:
     """The wrapper class that fits the config's task."""
     if config.task is Task.TRAFFIC_LIGHT:
         return LightModel(net, config)
+    if config.task in WRAPPERS:
+        return WRAPPERS[config.task](net, config)
     return BehaviourModel(net, config)
 
 

@@ -7,6 +7,7 @@ from collections.abc import Callable
 
 from torch import nn
 
+from perception.bev import BEV_LABELS, build_lss
 from perception.config import ModelConfig, Task
 from perception.models import LIGHT_LABELS
 from perception.nets import CompactResNeXt, LightNet
@@ -80,8 +81,40 @@ def behaviour_resnext(cfg: ModelConfig) -> nn.Module:
     )
 
 
+# the paper's surround rig (audit.sim.surround): name:yaw in degrees, 90 deg FOV at 128x96
+BEV_LSS = ModelConfig(
+    name="bev_lss",
+    task=Task.BEV,
+    input_channels=3,
+    input_height=96,
+    input_width=128,
+    mean=(0.45, 0.45, 0.45),  # BGR order, like the camera images
+    std=(0.25, 0.25, 0.25),
+    label_names=BEV_LABELS,
+    arch={
+        "net": "LiftSplatShoot",
+        "cameras": "back_right:-120,front_right:-60,front:0,front_left:60,back_left:120,back:180",
+        "f_px": 64.0,
+        "cx": 64.0,
+        "cy": 48.0,
+        "mount_height_m": 1.8,
+        "depth_min_m": 2.0,
+        "depth_max_m": 50.0,
+        "depth_bins": 16,
+        "cells": 200,
+        "cell_m": 0.5,
+        "stride": 8,
+        "enc_width": 16,
+        "context": 16,
+        "bev_width": 24,
+        "color": "bgr",
+    },
+)
+
+
 # the shipped models, in the order they are registered
 SHIPPED: tuple[tuple[ModelConfig, NetBuilder], ...] = (
     (TL_EVIDENTIAL, tl_evidential),
     (BEHAVIOUR_RESNEXT, behaviour_resnext),
+    (BEV_LSS, build_lss),
 )

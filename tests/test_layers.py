@@ -56,7 +56,7 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("audit.evaluate", "audit.train"),  # the eval loop; training glue
     ("audit.datasets", "audit.run"),  # training datasets; one log, many logs, what a run leaves
     ("audit.signals",),
-    ("audit.config", "audit.scenes", "audit.sim"),
+    ("audit.bev", "audit.config", "audit.scenes", "audit.sim"),
     ("audit.ingest", "audit.scoring"),  # logs to tables; manifests and scores
     ("audit.errors", "audit.findings"),
     ("audit.train_args", "reports"),

@@ -39,7 +39,12 @@ def test_shipped_models_are_registered() -> None:
     assert {"tl_evidential", "behaviour_resnext"} <= set(list_models())
 
 
-@pytest.mark.parametrize("name", list_models())
+# per-input classifiers; the bird's-eye model (a grid per frame) has its own forward test in
+# tests/test_bev_model.py
+CLASSIFIERS = [n for n in list_models() if default_config(n).task is not Task.BEV]
+
+
+@pytest.mark.parametrize("name", CLASSIFIERS)
 def test_forward(name: str) -> None:
     torch.manual_seed(0)
     model = create_model(name)
@@ -171,7 +176,7 @@ def test_a_pickled_object_is_refused(tmp_path: Path) -> None:
     assert "refused by the weights-only loader: Unsupported" in str(caught.value)
 
 
-@pytest.mark.parametrize("name", list_models())
+@pytest.mark.parametrize("name", CLASSIFIERS)
 def test_shipped_weights_load_and_are_small(name: str) -> None:
     json_path, pt = weights_paths(name, WEIGHTS_DIR)
     if not json_path.exists():
@@ -199,7 +204,7 @@ def test_the_package_imports_lazily_and_exports_what_it_lists() -> None:
         "import perception, perception.errors, perception.train_config\n"
         "assert 'torch' not in sys.modules\n"
         "from perception.registry import list_models\n"  # registers the zoo on first use
-        "assert list_models() == ['behaviour_resnext', 'tl_evidential'], list_models()\n"
+        "assert list_models() == ['behaviour_resnext', 'bev_lss', 'tl_evidential'], list_models()\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr

@@ -111,6 +111,11 @@ def audit_bag_modes(
         clock.lap("perception")
     elif cfg.perception.enabled:
         tables = without_camera(tables, cfg)
+    bev_gate = None
+    if cfg.perception.enabled and cfg.perception.bev_model:
+        say("bird's-eye perception")
+        tables, bev_gate = _offline_objects(tables, path, cfg)
+        clock.lap("bev")
 
     say("events and clusters")
     events = _events(tables, cfg)
@@ -118,7 +123,7 @@ def audit_bag_modes(
     clock.lap("clustering")
     if bag_name:
         tables = dataclasses.replace(tables, bag=bag_name)
-    shared = _Shared(path, tables, packs, uncertainty, threshold, events, clusters)
+    shared = _Shared(path, tables, packs, uncertainty, threshold, events, clusters, bev_gate)
     results = []
     for mode in modes:
         mode_cfg = dataclasses.replace(cfg, invoke=dataclasses.replace(cfg.invoke, mode=mode))
@@ -144,11 +149,31 @@ class _Shared:
     threshold: float | None
     events: pd.DataFrame
     clusters: pd.DataFrame
+    bev_gate: Any = None  # audit.bev.BevGate: the obstacle frames of --invoke uncertainty
+
+
+def _offline_objects(tables: LogTables, path: Path, cfg: AuditConfig) -> tuple[LogTables, Any]:
+    from audit.bev import add_offline_objects
+    from perception.errors import ModelError
+
+    try:
+        tables, gate, _run = add_offline_objects(
+            tables, path, cfg.perception.bev_model, weights_dir(cfg), min(cfg.perception.batch, 8)
+        )
+    except ModelError as err:
+        raise ConfigError(model_error(err, cfg)) from err
+    return tables, gate
 
 
 def _reason_and_report(s: _Shared, cfg: AuditConfig, clock: _Clock, say: Progress) -> AuditResult:
     tables = s.tables
     frames = frames_to_reason(tables, cfg, s.uncertainty, s.threshold)
+    if s.bev_gate is not None and cfg.invoke.mode == "uncertainty":
+        # the obstacle reasoning's own frames: the epistemic uncertainty ahead passes the bird's-
+        # eye model's static threshold (the light model's frames, if any, stay invoked too)
+        hot = s.bev_gate.hot_frames()
+        frames = hot if frames is None and not has_camera(tables) else frames
+        frames = np.union1d(frames, hot).astype(np.int64) if frames is not None else None
 
     say("signals")
     facts = build_facts(tables, s.events, s.clusters, cfg.signals, frames=frames)
