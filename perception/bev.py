@@ -23,7 +23,7 @@ from perception.bev_net import BevGeometry, LiftSplatShoot, RigCamera
 from perception.config import ModelConfig, Task
 from perception.errors import ModelError
 from perception.evidential import dirichlet_alpha
-from perception.models import WRAPPERS, Model, resize_images
+from perception.models import WRAPPERS, Model, _fields_of, resize_images
 
 BEV_LABELS = ("other", "drivable_area", "lane_marking", "vehicle")
 # the region "directly ahead" of the ego: its lane, from the bumper to this far
@@ -95,15 +95,10 @@ class BevPrediction:
 
 
 def fields_of_grid(alpha: np.ndarray) -> dict[str, np.ndarray]:
-    strength = alpha.sum(axis=1, keepdims=True)
-    prob = (alpha / strength).astype(np.float32)
-    return {
-        "alpha": alpha,
-        "prob": prob,
-        "aleatoric": (-prob.max(axis=1)).astype(np.float32),
-        "epistemic": (alpha.shape[1] / strength[:, 0]).astype(np.float32),
-        "label": prob.argmax(axis=1).astype(np.uint8),
-    }
+    """The per-input fields of perception.models, per cell (the class axis is axis 1 too)."""
+    values = _fields_of(alpha)
+    values["label"] = values["label"].astype(np.uint8)
+    return values
 
 
 class BevModel(Model):
