@@ -131,6 +131,7 @@ def test_a_log_without_the_rig_loses_only_the_offline_objects_stream(tmp_path: P
 
 @pytest.mark.slow
 def test_training_on_a_tiny_surround_log(tmp_path: Path) -> None:
+    """12 s: two 100-frame blocks, so one can be held out."""
     pytest.importorskip("libsumo")
     from audit.bev import train_bev_command
     from audit.sim import SimConfig, simulate
@@ -139,7 +140,7 @@ def test_training_on_a_tiny_surround_log(tmp_path: Path) -> None:
     cfg = SimConfig(
         scenario="obstacle",
         vehicles=40,
-        duration_s=4.0,
+        duration_s=12.0,
         seed=31,
         warmup_s=3.0,
         out=tmp_path / "tiny.bag",
