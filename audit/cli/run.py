@@ -7,6 +7,7 @@ import contextlib
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from audit.cli.main import EXIT_CODES
 from audit.cli.progress import Progress
@@ -20,6 +21,9 @@ from audit.config import (
     build_config,
 )
 from audit.errors import ConfigError
+
+if TYPE_CHECKING:
+    from audit.run.ray_executor import RayExecutor, RayOptions
 
 RUN_EPILOG = (
     """\
@@ -122,7 +126,83 @@ def setup_run(p: argparse.ArgumentParser) -> None:
             help="audit N logs at once, each in its own process (default 1; each log's "
             "reasoning then runs in one process)",
         )
+        add_executor_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    """--executor and the Ray executor's options (docs/fleet.md)."""
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where the logs are audited: 'local' (this machine; --jobs) or 'ray' (a Ray "
+        "cluster, one task per log; needs the [ray] extra; docs/fleet.md)",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="auto|HOST:PORT",
+        help="the Ray cluster to run on (default: RAY_ADDRESS, else a Ray started on this "
+        "machine for the run)",
+    )
+    p.add_argument(
+        "--ray-cpus-per-log",
+        type=float,
+        default=1.0,
+        metavar="N",
+        help="CPUs each log's Ray task asks for (default 1; also its model's torch threads)",
+    )
+    p.add_argument(
+        "--ray-memory-per-log",
+        type=float,
+        metavar="GIB",
+        help="memory each log's Ray task asks for, in GiB (default: no request)",
+    )
+    p.add_argument(
+        "--log-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="with --executor ray: a log not audited within this time fails alone",
+    )
+
+
+def ray_options(args: argparse.Namespace) -> RayOptions | None:
+    """The Ray executor's options from the command line, checked; None for --executor local
+    (where any Ray option is an error: it would be silently ignored)."""
+    given = [
+        opt
+        for opt, value in (
+            ("--ray-address", args.ray_address),
+            ("--ray-memory-per-log", args.ray_memory_per_log),
+            ("--log-timeout", args.log_timeout),
+            ("--ray-cpus-per-log", None if args.ray_cpus_per_log == 1.0 else 1),
+        )
+        if value is not None
+    ]
+    if args.executor != "ray":
+        if given:
+            raise ConfigError(f"{given[0]}: needs --executor ray")
+        return None
+    if args.jobs != 1:
+        raise ConfigError(
+            f"--jobs {args.jobs}: --jobs is the local executor's; with --executor ray the "
+            "cluster's CPUs and --ray-cpus-per-log set how many logs run at once"
+        )
+    for opt, value in (
+        ("--ray-cpus-per-log", args.ray_cpus_per_log),
+        ("--ray-memory-per-log", args.ray_memory_per_log),
+        ("--log-timeout", args.log_timeout),
+    ):
+        if value is not None and not value > 0:
+            raise ConfigError(f"{opt} {value:g}: expected a number above 0")
+    from audit.run.ray_executor import RayOptions
+
+    return RayOptions(
+        address=args.ray_address,
+        cpus_per_log=args.ray_cpus_per_log,
+        memory_per_log_gib=args.ray_memory_per_log,
+        log_timeout_s=args.log_timeout,
+    )
 
 
 def ensure_out(out: Path) -> None:
@@ -149,6 +229,7 @@ def run(args: argparse.Namespace) -> int:
 
     logs: list[Path] = list(args.logs)
     cfg: AuditConfig | None = None
+    executor: RayExecutor | None = None  # --executor ray: the cluster's connection
     try:
         # the heavy imports (pandas, pyDatalog, rosbags): a stop may land in them
         from audit.run.run_summary import (
@@ -163,14 +244,22 @@ def run(args: argparse.Namespace) -> int:
         logs = find_logs(args)
         if args.jobs < 1:
             raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
+        options = ray_options(args)
         ensure_out(args.out)
+        if options is not None:  # connected before the first log: a bad address is one line
+            from audit.run.ray_executor import RayExecutor
+
+            executor = RayExecutor.connect(options)
     except KeyboardInterrupt:
         stopped_before_the_first_log(args.out, logs, cfg)
         args.stop_recorded = True
         raise
     progress = Progress(len(logs), args.quiet, args.out)
     try:
-        outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
+        if executor is not None:
+            outcomes = executor.run(logs, cfg, args.out, progress)
+        else:
+            outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
     except RunInterrupted as stop:
         # Ctrl-C or a scheduler's SIGTERM: the nightly job still learns what got done
         reason = interrupt.describe()
@@ -184,6 +273,8 @@ def run(args: argparse.Namespace) -> int:
         raise
     finally:
         progress.close()
+        if executor is not None:
+            executor.close()
     bags = [bag_entry(outcome, cfg, args.out) for outcome in outcomes]
     summary = run_summary(logs, cfg, bags)
     write_run_summary(args.out, summary)
