@@ -238,7 +238,9 @@ def test_without_ray_installed_the_ray_executor_is_one_line(
         (["--ray-address", "auto"], "--ray-address: needs --executor ray"),
         (["--log-timeout", "5"], "--log-timeout: needs --executor ray"),
         (["--executor", "ray", "--jobs", "2"], "--jobs 2: --jobs is the local executor's"),
-        (["--executor", "ray", "--log-timeout", "0"], "--log-timeout 0: expected a number"),
+        (["--executor", "ray", "--log-timeout", "0"], "--log-timeout 0: expected a finite"),
+        (["--executor", "ray", "--ray-memory-per-log", "inf"], "--ray-memory-per-log inf: "),
+        (["--ray-cpus-per-log", "1"], "--ray-cpus-per-log: needs --executor ray"),
     ],
 )
 def test_executor_options_that_do_not_fit_are_one_line(
@@ -246,5 +248,21 @@ def test_executor_options_that_do_not_fit_are_one_line(
 ) -> None:
     log = str(SAMPLES / "clean_grid.bag")
     assert main([log, "--out", str(tmp_path / "out"), *options]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and said in err, err
+
+
+@needs_ray
+@pytest.mark.parametrize(
+    ("address", "said"),
+    [("nowhere", "expected auto or HOST:PORT"), ("127.0.0.1:1", "no Ray cluster answers there")],
+)
+def test_a_ray_address_that_cannot_be_reached_is_one_line(
+    address: str, said: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # refused before ray.init, which would retry an unreachable address without end
+    log = str(SAMPLES / "clean_grid.bag")
+    args = [log, "--out", str(tmp_path / "out"), "--executor", "ray", "--ray-address", address]
+    assert main(args) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and said in err, err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import sys
 from pathlib import Path
@@ -148,7 +149,6 @@ def add_executor_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ray-cpus-per-log",
         type=float,
-        default=1.0,
         metavar="N",
         help="CPUs each log's Ray task asks for (default 1; also its model's torch threads)",
     )
@@ -175,7 +175,7 @@ def ray_options(args: argparse.Namespace) -> RayOptions | None:
             ("--ray-address", args.ray_address),
             ("--ray-memory-per-log", args.ray_memory_per_log),
             ("--log-timeout", args.log_timeout),
-            ("--ray-cpus-per-log", None if args.ray_cpus_per_log == 1.0 else 1),
+            ("--ray-cpus-per-log", args.ray_cpus_per_log),
         )
         if value is not None
     ]
@@ -193,13 +193,13 @@ def ray_options(args: argparse.Namespace) -> RayOptions | None:
         ("--ray-memory-per-log", args.ray_memory_per_log),
         ("--log-timeout", args.log_timeout),
     ):
-        if value is not None and not value > 0:
-            raise ConfigError(f"{opt} {value:g}: expected a number above 0")
+        if value is not None and not (value > 0 and math.isfinite(value)):
+            raise ConfigError(f"{opt} {value:g}: expected a finite number above 0")
     from audit.run.ray_executor import RayOptions
 
     return RayOptions(
         address=args.ray_address,
-        cpus_per_log=args.ray_cpus_per_log,
+        cpus_per_log=1.0 if args.ray_cpus_per_log is None else args.ray_cpus_per_log,
         memory_per_log_gib=args.ray_memory_per_log,
         log_timeout_s=args.log_timeout,
     )

@@ -19,6 +19,7 @@ import contextlib
 import dataclasses
 import os
 import signal
+import socket
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,6 +77,10 @@ class RayExecutor:
         ray = import_ray()
         if ray.is_initialized():
             return cls(ray, options, started_here=False)
+        if options.address not in (None, "auto"):
+            _check_reachable(options.address)  # ray.init would retry an unreachable one forever
+        # Ray's own C++ warnings (each retry of a connection) would bury the run's lines
+        os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
         kwargs: dict[str, Any] = {"logging_level": "ERROR", "log_to_driver": False}
         if options.address is None and not os.environ.get("RAY_ADDRESS"):
             kwargs["include_dashboard"] = False  # a Ray of our own: nobody looks at it
@@ -186,6 +191,27 @@ class RayExecutor:
         _, stuck = ray.wait(refs, num_returns=len(refs), timeout=CANCEL_WAIT_S)
         for ref in stuck:
             ray.cancel(ref, force=True)
+
+
+CONNECT_TIMEOUT_S = 10.0
+
+
+def _check_reachable(address: str) -> None:
+    """A HOST:PORT that answers no TCP connection within CONNECT_TIMEOUT_S is a ConfigError
+    (a `ray://` client address is left to Ray)."""
+    if "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise ConfigError(f"--ray-address {address}: expected auto or HOST:PORT")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), CONNECT_TIMEOUT_S):
+            pass
+    except OSError as err:
+        raise ConfigError(
+            f"--ray-address {address}: no Ray cluster answers there ({err.strerror or err}); "
+            "start one (`ray start --head`) or give the head node's GCS address"
+        ) from err
 
 
 def _is_ready(ray: Any, ref: Any) -> bool:
