@@ -120,22 +120,18 @@ def run_audit(
         return _run_parallel(paths, names, cfg, out, progress, jobs)
     outcomes: list[BagOutcome] = []
     for path, name in zip(paths, names):
-        if progress is not None:
-            progress.start(path)
-        try:
-            outcome = audit_and_write(path, cfg, out, name, progress)
+        try:  # a stop anywhere in here, the next log's start included, lists what is done
+            if progress is not None:
+                progress.start(path)
+            outcomes.append(audit_and_write(path, cfg, out, name, progress))
+            if progress is not None:  # a stop while the log's line is printed: it is done
+                progress.finish(outcomes[-1])
         except KeyboardInterrupt as err:
             raise RunInterrupted(list(outcomes)) from err
         except Exception as err:
             if not isinstance(err, one_line_errors()):
                 raise
             raise RunStopped(str(err), list(outcomes)) from err
-        outcomes.append(outcome)
-        if progress is not None:
-            try:  # a stop that lands while the log's line is printed: the log is done
-                progress.finish(outcome)
-            except KeyboardInterrupt as err:
-                raise RunInterrupted(list(outcomes)) from err
     return outcomes
 
 
