@@ -38,7 +38,16 @@ def ray_address() -> Iterator[str]:
     """One local Ray of 2 CPUs for every test here; its address for a CLI in a subprocess."""
     import ray
 
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    for attempt in range(3):  # on a busy machine the raylet may miss Ray's 30 s start-up limit
+        try:
+            ray.init(
+                num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False
+            )
+            break
+        except Exception:
+            ray.shutdown()
+            if attempt == 2:
+                raise
     try:
         yield str(ray.get_runtime_context().gcs_address)
     finally:

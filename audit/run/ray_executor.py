@@ -79,8 +79,6 @@ class RayExecutor:
             return cls(ray, options, started_here=False)
         if options.address not in (None, "auto"):
             _check_reachable(options.address)  # ray.init would retry an unreachable one forever
-        # Ray's own C++ warnings (each retry of a connection) would bury the run's lines
-        os.environ.setdefault("RAY_BACKEND_LOG_LEVEL", "error")
         kwargs: dict[str, Any] = {"logging_level": "ERROR", "log_to_driver": False}
         if options.address is None and not os.environ.get("RAY_ADDRESS"):
             kwargs["include_dashboard"] = False  # a Ray of our own: nobody looks at it
@@ -89,8 +87,13 @@ class RayExecutor:
         previous = signal.getsignal(signal.SIGTERM)
         try:
             ray.init(address=options.address, **kwargs)
-        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as err:
-            where = options.address or os.environ.get("RAY_ADDRESS") or "a local Ray"
+        except Exception as err:  # ray.init raises bare Exception too (a start that timed out)
+            where = options.address or os.environ.get("RAY_ADDRESS")
+            if where is None:
+                raise ConfigError(
+                    f"--executor ray: cannot start a local Ray ({brief(err)}); try again, or "
+                    "start one with `ray start --head` and give --ray-address auto"
+                ) from err
             raise ConfigError(
                 f"--ray-address {where}: cannot connect to a Ray cluster ({brief(err)}); "
                 "start one (`ray start --head`) or give its address as HOST:PORT"
@@ -131,6 +134,7 @@ class RayExecutor:
             **resources,
         )
         cwd = os.getcwd()  # relative paths mean the same on a worker of this machine
+        cfg_ref = ray.put(one)  # once in the object store, not once per task
         done: dict[int, BagOutcome] = {}
         stop: BaseException | None = None
         pending: dict[Any, int] = {}
@@ -147,11 +151,11 @@ class RayExecutor:
                         for rest in pending:
                             ray.cancel(rest)
                     return
-                if isinstance(err, ray.exceptions.TaskCancelledError):
+                if isinstance(err, ray.exceptions.TaskCancelledError) or isinstance(
+                    cause, KeyboardInterrupt
+                ):  # cancelled, or its worker had Ctrl-C too (the terminal's whole group)
                     return
                 outcome = _died(paths[i], err, opts.retries)
-            if outcome is None:  # cancelled while it ran
-                return
             done[i] = dataclasses.replace(outcome, path=paths[i])
             if progress is not None:
                 progress.start(paths[i])
@@ -160,7 +164,7 @@ class RayExecutor:
         with interrupt.deferred():
             try:
                 for i, (path, name) in enumerate(zip(paths, names)):
-                    ref = task.remote(path, one, out, name, cwd, threads, opts.log_timeout_s)
+                    ref = task.remote(path, cfg_ref, out, name, cwd, threads, opts.log_timeout_s)
                     pending[ref] = i
                 while pending:
                     if interrupt.requested():
@@ -251,7 +255,7 @@ def _audit_log(
         os.chdir(cwd)
     try:
         with _time_limit(timeout_s):
-            return audit_and_write(path, cfg, out, name, torch_threads=threads)
+            return _light(audit_and_write(path, cfg, out, name, torch_threads=threads))
     except LogTimeLimit:
         return BagOutcome(
             path,
@@ -260,6 +264,19 @@ def _audit_log(
             "(--log-timeout); raise it, or look at what makes this log slow",
             error_type="TimeLimit",
         )
+
+
+def _light(outcome: BagOutcome) -> BagOutcome:
+    """The outcome without what only the log's folder (its per-frame verdicts, the pictures'
+    scenes) or `audit eval` (`light_eval`) needs: the folder is written by now, and a fleet's
+    driver keeps every outcome for the run's summary."""
+    result = outcome.result
+    if result is None:
+        return outcome
+    report = dataclasses.replace(result.report, verdicts=(), scenes={})
+    return dataclasses.replace(
+        outcome, result=dataclasses.replace(result, report=report, light_eval=None)
+    )
 
 
 @contextlib.contextmanager
