@@ -38,6 +38,9 @@ def ray_address() -> Iterator[str]:
     """One local Ray of 2 CPUs for every test here; its address for a CLI in a subprocess."""
     import ray
 
+    from audit.run.ray_executor import AGENT_WAIT_MS
+
+    os.environ.setdefault("RAY_agent_register_timeout_ms", str(AGENT_WAIT_MS))  # a busy machine
     for attempt in range(3):  # on a busy machine the raylet may miss Ray's 30 s start-up limit
         try:
             ray.init(
@@ -140,8 +143,26 @@ def test_a_log_over_its_time_limit_fails_alone(
     assert sorted(p.name for p in out.iterdir()) == ["index.md", "run-summary.json"]
 
 
+def _parent(pid: int) -> int:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return 0
+    return int(stat[stat.rindex(")") + 2 :].split()[1])
+
+
+def _ours(pid: int) -> bool:
+    """Whether `pid` descends from this process (the fixture's Ray is started from here),
+    not from another Ray on the same machine."""
+    while pid > 1:
+        pid = _parent(pid)
+        if pid == os.getpid():
+            return True
+    return False
+
+
 def _running_tasks() -> list[int]:
-    """The pids of Ray workers running a log's audit (their process title)."""
+    """The pids of this test's Ray workers running a log's audit (their process title)."""
     pids = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
@@ -150,7 +171,7 @@ def _running_tasks() -> list[int]:
             cmdline = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        if cmdline.startswith(b"ray::audit_log"):
+        if cmdline.startswith(b"ray::audit_log") and _ours(int(entry.name)):
             pids.append(int(entry.name))
     return pids
 

@@ -35,6 +35,9 @@ RETRIES = 2  # how often a task whose worker died runs again before its log coun
 POLL_S = 0.2  # how often the driver looks for finished logs and for a stop request
 CANCEL_WAIT_S = 30.0  # how long cancelled tasks get to unwind before they are killed
 TASK_NAME = "audit_log"  # a running task's process title is `ray::audit_log`
+AGENT_WAIT_MS = (
+    300_000  # a local Ray's wait for its agents to start (RAY_agent_register_timeout_ms)
+)
 INSTALL_HINT = "pip install -c constraints.txt 'commonsense-audit[ray]'"
 
 
@@ -82,6 +85,9 @@ class RayExecutor:
         kwargs: dict[str, Any] = {"logging_level": "ERROR", "log_to_driver": False}
         if options.address is None and not os.environ.get("RAY_ADDRESS"):
             kwargs["include_dashboard"] = False  # a Ray of our own: nobody looks at it
+            # on a busy machine the raylet gave up on its agents after Ray's default wait and
+            # crashed (seen at a load of 20 on 2 cores); the wait is Ray's own config key
+            os.environ.setdefault("RAY_agent_register_timeout_ms", str(AGENT_WAIT_MS))
         # ray.init sets a SIGTERM handler that exits on the spot; the run's own handler
         # (audit.run.interrupt) must stay, so that a stop still writes the run's summary
         previous = signal.getsignal(signal.SIGTERM)
