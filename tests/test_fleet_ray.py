@@ -29,6 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_bags"
 LOGS = sorted(p for p in SAMPLES.iterdir() if p.suffix in (".bag", ".mcap"))
 
+MARK = f"AUDIT_TEST_RAY={os.getpid()}"  # in the environment of the fixture's Ray workers
 HAVE_RAY = importlib.util.find_spec("ray") is not None
 needs_ray = pytest.mark.skipif(not HAVE_RAY, reason="ray is not installed (the [ray] extra)")
 
@@ -41,6 +42,8 @@ def ray_address() -> Iterator[str]:
     from audit.run.ray_executor import AGENT_WAIT_MS
 
     os.environ.setdefault("RAY_agent_register_timeout_ms", str(AGENT_WAIT_MS))  # a busy machine
+    name, value = MARK.split("=")
+    os.environ[name] = value  # inherited by this Ray's workers: `_ours`
     for attempt in range(3):  # on a busy machine the raylet may miss Ray's 30 s start-up limit
         try:
             ray.init(
@@ -143,22 +146,13 @@ def test_a_log_over_its_time_limit_fails_alone(
     assert sorted(p.name for p in out.iterdir()) == ["index.md", "run-summary.json"]
 
 
-def _parent(pid: int) -> int:
+def _ours(proc: Path) -> bool:
+    """Whether a process belongs to the fixture's Ray, not to another Ray on the machine: its
+    workers inherit the environment the fixture started it with."""
     try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
+        return MARK.encode() in (proc / "environ").read_bytes().split(b"\0")
     except OSError:
-        return 0
-    return int(stat[stat.rindex(")") + 2 :].split()[1])
-
-
-def _ours(pid: int) -> bool:
-    """Whether `pid` descends from this process (the fixture's Ray is started from here),
-    not from another Ray on the same machine."""
-    while pid > 1:
-        pid = _parent(pid)
-        if pid == os.getpid():
-            return True
-    return False
+        return False
 
 
 def _running_tasks() -> list[int]:
@@ -171,7 +165,7 @@ def _running_tasks() -> list[int]:
             cmdline = (entry / "cmdline").read_bytes()
         except OSError:
             continue
-        if cmdline.startswith(b"ray::audit_log") and _ours(int(entry.name)):
+        if cmdline.startswith(b"ray::audit_log") and _ours(entry):
             pids.append(int(entry.name))
     return pids
 
