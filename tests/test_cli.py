@@ -11,6 +11,7 @@ import pytest
 from testdata import REALBAGS
 
 from audit.cli import COMMANDS, build_parser, main
+from audit.run.identity import log_identity
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_bags"
@@ -50,10 +51,10 @@ def test_every_real_bag_audits_or_fails_with_one_line(
     assert "Traceback" not in captured.err
     if rel in ODOMETRY:
         assert code == 0, captured.err
-        summary = json.loads((tmp_path / path.stem / "summary.json").read_text())
+        summary = json.loads((tmp_path / log_identity(path) / "summary.json").read_text())
         missing = [r for r, c in summary["coverage"].items() if not c["usable"]]
         assert "objects" in missing  # and the report says which evidence was missing
-        report = (tmp_path / path.stem / "report.md").read_text()
+        report = (tmp_path / log_identity(path) / "report.md").read_text()
         assert "Missing evidence" in report
         # no claim stream: its zero findings are said to mean nothing, once, not per topic
         assert "nothing to audit" in report and "No rule fired" not in report
@@ -89,7 +90,7 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert "/labels/traffic_light" in run["bags"][0]["claim_sources"]
     assert not [w for w in run["bags"][0]["warnings"] if "no claim stream" in w]
     for name in ("findings.csv", "frames.csv", "report.md", "summary.json"):
-        assert (tmp_path / "b" / "town_grid_100" / name).is_file()
+        assert (tmp_path / "b" / "town_grid_100.bag" / name).is_file()
     # one unreadable log among good ones: the good one is still audited, the run exits 2
     broken = tmp_path / "broken.bag"
     broken.write_bytes(b"#ROSBAG V2.0\nnot really")
@@ -97,13 +98,13 @@ def test_exit_codes_and_run_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     assert code == 2
     run = json.loads((tmp_path / "c" / "run-summary.json").read_text())
     assert [b["status"] for b in run["bags"]] == ["failed", "ok"]
-    assert (tmp_path / "c" / "clean_grid" / "report.md").is_file()
+    assert (tmp_path / "c" / "clean_grid.bag" / "report.md").is_file()
     # the same on one page for people: every log a row, each audited one linked to its report
     index = (tmp_path / "c" / "index.md").read_text()
     assert "2 logs: 1 audited" in index and "Exit code 2" in index
     assert f"| {broken} | failed: " in index
     links = re.findall(r"\[report\.md\]\(<([^>]+)>\)", index)
-    assert links == ["clean_grid/report.md"] and (tmp_path / "c" / links[0]).is_file()
+    assert links == ["clean_grid.bag/report.md"] and (tmp_path / "c" / links[0]).is_file()
     _one_error_line(capsys.readouterr().err)
 
 
@@ -141,7 +142,7 @@ def test_bad_options_give_one_line_and_exit_2(
     assert code == 2
     _one_error_line(err)
     assert needle in err
-    assert not (tmp_path / "clean_grid").exists()
+    assert not (tmp_path / "clean_grid.bag").exists()
 
 
 def test_bad_config_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -163,10 +164,10 @@ def test_existing_output_is_replaced_whole(tmp_path: Path) -> None:
     bag = tmp_path / "town_grid_100.bag"
     shutil.copy(SAMPLES / "town_grid_100.bag", bag)
     out = tmp_path / "out"
-    (out / "town_grid_100").mkdir(parents=True)
-    (out / "town_grid_100" / "stale.txt").write_text("old")
+    (out / "town_grid_100.bag").mkdir(parents=True)
+    (out / "town_grid_100.bag" / "stale.txt").write_text("old")
     assert main([str(bag), "--out", str(out), "--quiet"]) == 1
-    assert not (out / "town_grid_100" / "stale.txt").exists()
+    assert not (out / "town_grid_100.bag" / "stale.txt").exists()
 
 
 def test_every_command_has_help() -> None:
@@ -258,7 +259,7 @@ def test_jobs_audit_logs_in_parallel_with_the_same_results(tmp_path: Path) -> No
 
     assert summary("one") == summary("two")  # in the order given, broken log included
     assert [b["status"] for b in summary("two")] == ["ok", "failed", "ok"]
-    for bag in ("town_grid_100", "mixed_town"):
+    for bag in ("town_grid_100.bag", "mixed_town.bag"):
         for name in ("findings.csv", "frames.csv"):
             one = (tmp_path / "one" / bag / name).read_bytes()
             assert one == (tmp_path / "two" / bag / name).read_bytes(), (bag, name)
@@ -306,8 +307,9 @@ def test_logs_with_the_same_name_get_their_own_folders(tmp_path: Path) -> None:
     bag, mcap = SAMPLES / "clean_grid.bag", SAMPLES / "clean_grid.mcap"
     assert main([str(bag), str(mcap), "--out", str(tmp_path), "--quiet"]) == 0
     run = json.loads((tmp_path / "run-summary.json").read_text())
-    assert [b["bag"] for b in run["bags"]] == ["clean_grid-bag", "clean_grid-mcap"]
-    for name in ("clean_grid-bag", "clean_grid-mcap"):
+    # each log's folder is its own name, whatever else the run holds (issue 14, item 2)
+    assert [b["bag"] for b in run["bags"]] == ["clean_grid.bag", "clean_grid.mcap"]
+    for name in ("clean_grid.bag", "clean_grid.mcap"):
         assert (tmp_path / name / "report.md").is_file()
 
 
@@ -354,7 +356,7 @@ def test_a_folder_stands_for_the_logs_under_it(
     assert [b["status"] for b in run["bags"]] == ["ok", "ok", "failed"]
     # a second night into the same folder reads the same logs, not the first night's outputs
     # (whose timeline.mcap files are reports), wherever the new output goes
-    assert (out / "a" / "timeline.mcap").is_file()
+    assert (out / "a.bag" / "timeline.mcap").is_file()
     assert find_logs([drives], skip=[tmp_path / "elsewhere"]) == found
     capsys.readouterr()
 
@@ -405,7 +407,7 @@ def test_sigterm_stops_the_run_and_leaves_a_summary_of_what_got_done(
     run = json.loads((out / "run-summary.json").read_text())
     assert run["exit_code"] == code and run["error"] == reason
     statuses = [b["status"] for b in run["bags"]]
-    assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
+    assert len(statuses) == len(set(logs)) and "not audited" in statuses and "ok" in statuses
     # on disk: exactly the folders of the logs listed as done, each whole; no temp folder
     listed = {Path(b["output"]).name for b in run["bags"] if b["status"] == "ok"}
     assert f"The run stopped: {reason}." in (out / "index.md").read_text()
@@ -524,7 +526,7 @@ def test_rules_takes_one_pack_per_use_and_leaves_the_log_alone(tmp_path: Path) -
     assert (
         main(["--rules", "traffic_light", str(bag), "--out", str(tmp_path / "a"), "--quiet"]) == 1
     )
-    summary = json.loads((tmp_path / "a" / "town_grid_100" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "a" / "town_grid_100.bag" / "summary.json").read_text())
     assert summary["inputs"]["rule_packs"] == ["traffic_light"]
     assert set(summary["per_rule"]) <= {
         "traffic_light.green_contradicted",
@@ -532,7 +534,7 @@ def test_rules_takes_one_pack_per_use_and_leaves_the_log_alone(tmp_path: Path) -
     }
     again = ["--rules", "obstacle", "--rules", "traffic_light", "--rules", "obstacle"]
     assert main([*again, str(bag), "--out", str(tmp_path / "b"), "--quiet"]) == 1
-    summary = json.loads((tmp_path / "b" / "town_grid_100" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "b" / "town_grid_100.bag" / "summary.json").read_text())
     assert summary["inputs"]["rule_packs"] == ["obstacle", "traffic_light"]  # named twice: once
     # the documented form, the option after the logs, still works
     assert main([str(bag), "--out", str(tmp_path / "c"), "--quiet", "--rules", "obstacle"]) == 0

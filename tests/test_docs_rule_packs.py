@@ -64,7 +64,7 @@ def test_the_worked_example_lists_explains_runs_and_evaluates(
 
     assert "--rules" in running and main([*running[1:], "--out", "out", "--quiet"]) == 1
     capsys.readouterr()
-    with open(workdir / "out" / "town_grid_100" / "findings.csv", encoding="utf-8") as fh:
+    with open(workdir / "out" / "town_grid_100.bag" / "findings.csv", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     assert [(r["rule_id"], r["first_frame"], r["last_frame"]) for r in rows] == [
         ("my_lights.red_while_driving", "92", "111"),

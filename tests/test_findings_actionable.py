@@ -77,7 +77,7 @@ def test_an_obstacle_finding_of_a_sample_log_marks_where_the_obstacle_stood(
     bag = tmp_path / "obstacle_vehicle.bag"
     shutil.copy(ROOT / "sample_bags" / bag.name, bag)
     assert main([str(bag), "--out", str(tmp_path / "out"), "--quiet"]) == 1
-    table = load(tmp_path / "out" / "obstacle_vehicle")
+    table = load(tmp_path / "out" / "obstacle_vehicle.bag")
     (row,) = table[table["rule_id"] == "obstacle.missed_obstacle"].to_dict("records")
     truth = pd.read_csv(ROOT / "sample_bags" / "obstacle_vehicle.manifest.csv").iloc[0]
     assert abs(row["obstacle_y_m"] - truth["y_m"]) < 1.75  # the lane: half a lane width

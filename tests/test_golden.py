@@ -34,7 +34,7 @@ def audited(tmp_path_factory: pytest.TempPathFactory) -> Path:
     bag = tmp / BAG.name
     shutil.copy(BAG, bag)
     assert main([str(bag), "--out", str(tmp / "out"), "--quiet"]) == 1
-    return tmp / "out" / "town_grid_100"
+    return tmp / "out" / "town_grid_100.bag"
 
 
 @pytest.mark.parametrize("name", ["findings.csv", "report.md"])

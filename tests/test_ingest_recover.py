@@ -81,7 +81,7 @@ def test_a_nightly_run_audits_the_cut_off_log_and_says_so(
     entry = run["bags"][0]
     assert entry["status"] == "ok" and entry["findings"] >= 1
     assert [w for w in entry["warnings"] if "recording was cut off" in w]
-    assert "recording was cut off" in (tmp_path / "out" / "crashed" / "report.md").read_text()
+    assert "recording was cut off" in (tmp_path / "out" / "crashed.bag" / "report.md").read_text()
 
 
 @pytest.mark.parametrize("name", ["town_grid_100.bag", "town_spider_200_rain.mcap"])

@@ -56,9 +56,9 @@ FLOORS: tuple[tuple[str, ...], ...] = (
     ("audit.evaluate", "audit.train"),  # the eval loop; training glue
     ("audit.datasets", "audit.run"),  # training datasets; one log, many logs, what a run leaves
     ("audit.signals",),
-    ("audit.bev", "audit.config", "audit.scenes", "audit.sim"),
-    ("audit.ingest", "audit.scoring"),  # logs to tables; manifests and scores
-    ("audit.errors", "audit.findings"),
+    ("audit.bev", "audit.config", "audit.findings", "audit.scenes", "audit.sim"),
+    ("audit.ingest", "audit.scoring", "audit.store"),  # logs to tables; scores; the store
+    ("audit.errors",),
     ("audit.train_args", "reports"),
     ("audit", "audit.atomic", "datalog", "perception"),
 )

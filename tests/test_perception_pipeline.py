@@ -35,10 +35,10 @@ def evaluated(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_offline_claims_are_audited_like_any_source(evaluated: Path) -> None:
-    summary = json.loads((evaluated / "clean_grid" / "summary.json").read_text())
+    summary = json.loads((evaluated / "clean_grid.bag" / "summary.json").read_text())
     assert "offline/traffic_light" in summary["inputs"]["claim_sources"]
     assert summary["inputs"]["perception"] is True
-    frames = pd.read_csv(evaluated / "clean_grid" / "frames.csv")
+    frames = pd.read_csv(evaluated / "clean_grid.bag" / "frames.csv")
     offline = frames[frames["source"] == "offline/traffic_light"]
     assert len(offline) > 0
     assert set(offline["claimed"]) <= {"red", "green", "none"}  # the model's binary claim
@@ -59,7 +59,7 @@ def test_frame_tables_have_both_modes_and_all_three_systems(evaluated: Path) -> 
     # the baseline does not depend on the mode; the hybrid only ever corrects it here
     assert by.loc[("always", "baseline"), "f1"] == by.loc[("uncertainty", "baseline"), "f1"]
     assert by.loc[("always", "hybrid"), "f1"] >= by.loc[("always", "baseline"), "f1"]
-    summary = json.loads((evaluated / "clean_grid" / "summary.json").read_text())
+    summary = json.loads((evaluated / "clean_grid.bag" / "summary.json").read_text())
     assert summary["frames_reasoned"] == reasoned
     text = (evaluated / "eval_frames.md").read_text()
     assert "mean_when_wrong" in text and "gain_kept" in text
@@ -106,12 +106,12 @@ def test_calibrated_threshold_comes_from_the_model_config(tmp_path: Path) -> Non
     assert main(["eval", *args, "--out", str(tmp_path), "--quiet"]) == 0
     text = (tmp_path / "eval_frames.md").read_text()
     expected = calibrated_threshold(load_light_model("tl_evidential").config, "aleatoric", 0.95)
-    assert f"| clean_grid | aleatoric | {expected:.3f} |" in text
-    summary = json.loads((tmp_path / "clean_grid" / "summary.json").read_text())
+    assert f"| clean_grid.bag | aleatoric | {expected:.3f} |" in text
+    summary = json.loads((tmp_path / "clean_grid.bag" / "summary.json").read_text())
     gate = summary["invocation"]
     assert gate["threshold"] == "calibrated" and gate["uncertainty"] == "aleatoric"
     assert gate["threshold_value"] == pytest.approx(expected)
-    report = (tmp_path / "clean_grid" / "report.md").read_text()
+    report = (tmp_path / "clean_grid.bag" / "report.md").read_text()
     assert f"(where aleatoric uncertainty > {expected:.3f}, calibrated threshold)" in report
     by = pd.read_csv(tmp_path / "eval_frames.csv").set_index(["invoke", "system"])
     assert (
@@ -154,7 +154,7 @@ def test_distance_gate_reads_the_model_density(tmp_path: Path) -> None:
     )
     args = [str(BAG), "--perception", "--config", str(config), "--out", str(tmp_path / "o")]
     assert main([*args, "--quiet"]) == 1  # the sample's one finding (see test above)
-    summary = json.loads((tmp_path / "o" / "clean_grid" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "o" / "clean_grid.bag" / "summary.json").read_text())
     expected = calibrated_threshold(load_light_model("tl_evidential").config, "distance", 0.95)
     assert summary["invocation"]["uncertainty"] == "distance"
     assert summary["invocation"]["threshold_value"] == pytest.approx(expected)
@@ -172,7 +172,7 @@ def test_temporal_gate_reads_its_calibration_and_reasons_where_the_answer_moves(
     gate = ["--invoke", "uncertainty", "--threshold", "calibrated", "--uncertainty", "temporal"]
     args = [str(BAG), "--perception", *gate, "--out", str(tmp_path / "o")]
     assert main([*args, "--quiet"]) in (0, 1)
-    summary = json.loads((tmp_path / "o" / "clean_grid" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "o" / "clean_grid.bag" / "summary.json").read_text())
     expected = calibrated_threshold(load_light_model("tl_evidential").config, "temporal", 0.95)
     assert summary["invocation"]["uncertainty"] == "temporal"
     assert summary["invocation"]["threshold_value"] == pytest.approx(expected)
@@ -186,28 +186,29 @@ def test_not_red_gate_reasons_only_where_the_model_says_not_red(tmp_path: Path) 
     assert main([*base, "--out", str(tmp_path / "all")]) in (0, 1)
     assert main([*base, "--invoke-claims", "not_red", "--out", str(tmp_path / "nr")]) in (0, 1)
     every, nr = (
-        json.loads((tmp_path / d / "clean_grid" / "summary.json").read_text())
+        json.loads((tmp_path / d / "clean_grid.bag" / "summary.json").read_text())
         for d in ("all", "nr")
     )
     assert nr["invocation"]["claims"] == "not_red" and every["invocation"]["claims"] == "all"
     assert 0 < nr["frames_reasoned"] < every["frames_reasoned"]
-    frames = pd.read_csv(tmp_path / "nr" / "clean_grid" / "frames.csv")
+    frames = pd.read_csv(tmp_path / "nr" / "clean_grid.bag" / "frames.csv")
     offline = frames[(frames["source"] == "offline/traffic_light") & (frames["reasoned"] == 1)]
     assert len(offline) and (offline["claimed"] != "red").all()  # no red claim was checked
-    report = (tmp_path / "nr" / "clean_grid" / "report.md").read_text()
+    report = (tmp_path / "nr" / "clean_grid.bag" / "report.md").read_text()
     assert "threshold and the model claims not red)" in report
 
 
 def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     rain = SAMPLES / "town_spider_200_rain.mcap"
     assert main([str(rain), "--perception", "--out", str(tmp_path), "--quiet"]) == 1
-    summary = json.loads((tmp_path / "town_spider_200_rain" / "summary.json").read_text())
+    summary = json.loads((tmp_path / "town_spider_200_rain.mcap" / "summary.json").read_text())
     flagged = [w for w in summary["warnings"] if "outside its training data" in w]
     assert len(flagged) == 1 and "offline/traffic_light" in flagged[0]
     run = json.loads((tmp_path / "run-summary.json").read_text())
     assert run["bags"][0]["warnings"] == summary["warnings"]  # a nightly job sees it there too
     assert (
-        "outside its training data" in (tmp_path / "town_spider_200_rain" / "report.md").read_text()
+        "outside its training data"
+        in (tmp_path / "town_spider_200_rain.mcap" / "report.md").read_text()
     )
     # the model flickers in rain: merged (the default 1 s), its firings make far fewer findings
     split = tmp_path / "split"
@@ -215,7 +216,7 @@ def test_a_log_unlike_the_training_data_is_flagged(tmp_path: Path) -> None:
     assert main(args) == 1
 
     def offline(folder: Path) -> pd.DataFrame:
-        table = pd.read_csv(folder / "town_spider_200_rain" / "findings.csv")
+        table = pd.read_csv(folder / "town_spider_200_rain.mcap" / "findings.csv")
         return table[table["source"] == "offline/traffic_light"]
 
     merged, apart = offline(tmp_path), offline(split)
@@ -276,7 +277,7 @@ def test_a_log_without_camera_loses_the_offline_stream_not_its_audit(tmp_path: P
     out = tmp_path / "out"
     args = [str(bag), "--perception", "--invoke", "uncertainty", "--out", str(out), "--quiet"]
     assert main(args) in (0, 1)
-    summary = json.loads((out / "nocam" / "summary.json").read_text())
+    summary = json.loads((out / bag.name / "summary.json").read_text())
     assert summary["frames_reasoned"] == summary["frames_total"] == 40
     assert "offline/traffic_light" not in summary["inputs"]["claim_sources"]
     notes = [w for w in summary["warnings"] if "no front-camera images" in w]

@@ -20,9 +20,9 @@ GATE = ["--perception", "--invoke", "uncertainty", "--threshold", "0.2"]  # alea
 
 
 def _outputs(out: Path) -> tuple[dict[str, Any], dict[str, Any], str, str]:
-    summary = json.loads((out / "town_grid_100" / "summary.json").read_text())
+    summary = json.loads((out / "town_grid_100.bag" / "summary.json").read_text())
     entry = json.loads((out / "run-summary.json").read_text())["bags"][0]
-    report = (out / "town_grid_100" / "report.md").read_text()
+    report = (out / "town_grid_100.bag" / "report.md").read_text()
     return summary, entry, report, (out / "index.md").read_text()
 
 

@@ -62,8 +62,12 @@ def test_load_parent_folder_concatenates_bags(tmp_path: Path) -> None:
     assert table["first_frame"].dtype == "int64"
 
 
-def test_audit_findings_reexports_load() -> None:
-    assert audit.findings.load is load
+def test_audit_findings_load_reads_folders_without_a_store_as_reports_load(
+    tmp_path: Path,
+) -> None:
+    # audit.findings.load reads the findings store where there is one (tests/test_fleet_store.py)
+    write_reports(tmp_path, BagReport("a", "a.bag", [_finding("a", 0)]), ["csv"])
+    pd.testing.assert_frame_equal(audit.findings.load(tmp_path), load(tmp_path))
 
 
 def test_load_errors_name_the_path(tmp_path: Path) -> None:

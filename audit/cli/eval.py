@@ -55,7 +55,7 @@ def eval_cmd(args: argparse.Namespace) -> int:
     from audit.scoring.frames import f1_gain_retention
 
     cfg = build_config(args)
-    args.logs = find_logs(args)
+    args.logs = [log for log, _root in find_logs(args)]
     if len(args.manifest) > 1 and len(args.manifest) != len(args.logs):
         raise ConfigError(
             f"give one --manifest per LOG ({len(args.logs)}), or one for all, or none"

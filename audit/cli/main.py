@@ -36,10 +36,12 @@ COMMAND_MODULES = (
     "audit.cli.eval",
     "audit.cli.simulate",
     "audit.cli.train",
+    "audit.cli.diff",
 )
 # the order `audit --help` lists the commands in (any other command follows, as registered)
 LISTED = (
     "run",
+    "diff",
     "list-rules",
     "explain",
     "eval",

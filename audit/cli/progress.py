@@ -56,7 +56,16 @@ class Progress:
     def finish(self, outcome: Any) -> None:
         """One line per log as it ends: its error, or (unless quiet) where its report is."""
         result = outcome.result
-        if result is None:
+        skipped = getattr(outcome, "skipped", None)
+        if skipped is not None:  # unchanged since it was audited (an incremental run)
+            if self.quiet:
+                return
+            bag = skipped["entry"].get("bag", "")
+            line = (
+                f"{outcome.path}: unchanged since run {skipped.get('run_id', '?')}, skipped "
+                f"-> {self.out / str(bag)}/report.md"
+            )
+        elif result is None:
             line = f"audit: error: {outcome.error}"
         elif self.quiet:
             return

@@ -128,6 +128,20 @@ def setup_run(p: argparse.ArgumentParser) -> None:
             "reasoning then runs in one process)",
         )
         add_executor_options(p)
+    if p.prog == "audit run":
+        p.add_argument(
+            "--force",
+            action="store_true",
+            help="audit every log again, also those unchanged since their last good audit "
+            "(by default a log whose content and audit fingerprints match the record in its "
+            "folder is skipped)",
+        )
+        p.add_argument(
+            "--verify",
+            action="store_true",
+            help="compare whole-file hashes to decide that a log is unchanged (default: size, "
+            "time and the hash of its start and end, where its index or footer is)",
+        )
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -215,11 +229,12 @@ def ensure_out(out: Path) -> None:
         raise ConfigError(f"--out {out}: the output folder is not writable")
 
 
-def find_logs(args: argparse.Namespace) -> list[Path]:
-    """The LOG arguments with each folder of logs replaced by the logs under it."""
-    from audit.ingest import find_logs
+def find_logs(args: argparse.Namespace) -> list[tuple[Path, Path | None]]:
+    """The LOG arguments with each folder of logs replaced by the logs under it, each log with
+    its input root (the folder it was found under; None when named directly)."""
+    from audit.run.identity import find_logs_with_roots
 
-    return find_logs(args.logs, skip=[args.out])
+    return find_logs_with_roots(args.logs, skip=[args.out])
 
 
 @command("run", "Audit driving logs (the default: `audit LOG` is `audit run LOG`).", setup_run)
@@ -232,16 +247,25 @@ def run(args: argparse.Namespace) -> int:
     executor: RayExecutor | None = None  # --executor ray: the cluster's connection
     try:
         # the heavy imports (pandas, pyDatalog, rosbags): a stop may land in them
+        from audit.errors import one_line_errors
+        from audit.run.fingerprint import Incremental, audit_fingerprint
+        from audit.run.identity import identities
         from audit.run.run_summary import (
+            RunInfo,
             bag_entry,
             run_summary,
             write_run_summary,
             write_stopped_summary,
         )
         from audit.run.runner import run_audit
+        from audit.store import append_run
+        from reports.errors import ReportError
 
+        run_info = RunInfo()  # the run's id and start time (run-summary.json)
         cfg = build_config(args)
-        logs = find_logs(args)
+        found = find_logs(args)
+        logs = [log for log, _root in found]
+        names = identities(found)  # each log's folder and `bag` value, from that log alone
         if args.jobs < 1:
             raise ConfigError(f"--jobs {args.jobs}: expected 1 or more")
         options = ray_options(args)
@@ -254,34 +278,55 @@ def run(args: argparse.Namespace) -> int:
         stopped_before_the_first_log(args.out, logs, cfg)
         args.stop_recorded = True
         raise
+    try:
+        incremental = Incremental(
+            audit_fingerprint(cfg), run_info.run_id, force=args.force, verify=args.verify
+        )
+    except Exception as err:  # an unknown rule pack: the same for every log, as in the run
+        if not isinstance(err, one_line_errors()):
+            raise
+        write_stopped_summary(args.out, logs, cfg, [], str(err), 2, run_info)
+        raise
     progress = Progress(len(logs), args.quiet, args.out)
     try:
         if executor is not None:
-            outcomes = executor.run(logs, cfg, args.out, progress)
+            outcomes = executor.run(
+                logs, cfg, args.out, progress, names=names, incremental=incremental
+            )
         else:
-            outcomes = run_audit(logs, cfg, args.out, progress, jobs=args.jobs)
+            outcomes = run_audit(
+                logs, cfg, args.out, progress, jobs=args.jobs, names=names, incremental=incremental
+            )
     except RunInterrupted as stop:
         # Ctrl-C or a scheduler's SIGTERM: the nightly job still learns what got done
         reason = interrupt.describe()
-        write_stopped_summary(args.out, logs, cfg, stop.outcomes, reason, interrupt.exit_code())
+        code = interrupt.exit_code()
+        write_stopped_summary(args.out, logs, cfg, stop.outcomes, reason, code, run_info)
         args.stop_recorded = True
         raise
     except RunStopped as stop:
         # the same for every log (a config, rule pack or model problem): the run stops, and a
         # nightly job still finds its summary: the logs done before it, and the line why
-        write_stopped_summary(args.out, logs, cfg, stop.outcomes, str(stop), 2)
+        write_stopped_summary(args.out, logs, cfg, stop.outcomes, str(stop), 2, run_info)
         raise
     finally:
         progress.close()
         if executor is not None:
             executor.close()
     bags = [bag_entry(outcome, cfg, args.out) for outcome in outcomes]
-    summary = run_summary(logs, cfg, bags)
+    summary = run_summary(logs, cfg, bags, run_info)
+    try:  # the night in the findings store (audit.store): all of it, or nothing
+        append_run(args.out, summary)
+    except ReportError as err:
+        print(f"audit: error: {for_terminal(err)}", file=sys.stderr)
+        summary.update(exit_code=2, success=False, store_error=str(err))
     write_run_summary(args.out, summary)
     if not args.quiet and len(logs) > 1:
+        n_skipped = summary["statistics"]["skipped"]
+        skipped = f" ({n_skipped} of them unchanged: skipped)" if n_skipped else ""
         print(
             for_terminal(
-                f"{len(logs)} logs: {len(logs) - summary['failed']} audited "
+                f"{len(logs)} logs: {len(logs) - summary['failed']} audited{skipped} "
                 f"({summary['logs_with_findings']} with findings), {summary['failed']} failed "
                 f"-> {args.out / 'run-summary.json'}"
             ),

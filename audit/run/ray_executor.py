@@ -29,6 +29,7 @@ from typing import Any
 from audit.config import AuditConfig
 from audit.errors import ConfigError, RunInterrupted, RunStopped, one_line_errors
 from audit.ingest.container import brief
+from audit.run.fingerprint import Incremental
 from audit.run.runner import BagOutcome, ProgressSink, audit_and_write, output_names
 
 RETRIES = 2  # how often a task whose worker died runs again before its log counts as failed
@@ -120,14 +121,18 @@ class RayExecutor:
         cfg: AuditConfig,
         out: Path,
         progress: ProgressSink | None = None,
+        *,
+        names: Sequence[str] | None = None,
+        incremental: Incremental | None = None,
     ) -> list[BagOutcome]:
         """Audit every log as a Ray task; the outcomes come back in the order of `paths`, as
         `audit.run.runner.run_audit` returns them, and it raises what that raises
-        (`RunStopped`, `RunInterrupted`)."""
+        (`RunStopped`, `RunInterrupted`). `names` and `incremental` as for `run_audit`: each
+        log's identity, and the pass over logs whose last result still stands."""
         from audit.run import interrupt
 
         ray, opts = self.ray, self.options
-        names = output_names(paths)
+        names = output_names(paths) if names is None else list(names)
         one = dataclasses.replace(cfg, workers=1)  # the logs are the parallel unit
         threads = max(1, int(opts.cpus_per_log))
         resources: dict[str, Any] = {"num_cpus": opts.cpus_per_log}
@@ -170,7 +175,9 @@ class RayExecutor:
         with interrupt.deferred():
             try:
                 for i, (path, name) in enumerate(zip(paths, names)):
-                    ref = task.remote(path, cfg_ref, out, name, cwd, threads, opts.log_timeout_s)
+                    ref = task.remote(
+                        path, cfg_ref, out, name, cwd, threads, opts.log_timeout_s, incremental
+                    )
                     pending[ref] = i
                 while pending:
                     if interrupt.requested():
@@ -255,13 +262,17 @@ def _audit_log(
     cwd: str,
     threads: int,
     timeout_s: float | None,
+    incremental: Incremental | None = None,
 ) -> BagOutcome:
     """One log in a Ray worker: `audit_and_write`, within the log's time limit."""
     if os.path.isdir(cwd):  # the driver's machine, or a node that mounts the same path
         os.chdir(cwd)
     try:
         with _time_limit(timeout_s):
-            return _light(audit_and_write(path, cfg, out, name, torch_threads=threads))
+            outcome = audit_and_write(
+                path, cfg, out, name, torch_threads=threads, incremental=incremental
+            )
+            return _light(outcome)
     except LogTimeLimit:
         return BagOutcome(
             path,

@@ -11,7 +11,7 @@ import contextlib
 import dataclasses
 import os
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -21,7 +21,8 @@ from audit.config import AuditConfig
 from audit.errors import IngestError, RunInterrupted, RunStopped, one_line_errors
 from audit.ingest.budget import MemoryWatch, OverBudget
 from audit.ingest.container import brief
-from audit.run import pipeline
+from audit.run import fingerprint, pipeline
+from audit.run.fingerprint import Incremental
 from audit.run.pipeline import AuditResult, Progress, write_options
 from reports import write_reports
 from reports.errors import ReportError
@@ -35,6 +36,8 @@ class BagOutcome:
     written: tuple[Path, ...] = ()
     error_type: str = ""  # the exception's type: IngestError, ReportError, or a bug's own
     traceback: Path | None = None  # an unexpected exception's traceback, for the bug report
+    # an unchanged log passed over (result None): the record of its last good audit
+    skipped: Mapping[str, Any] | None = None
 
     @classmethod
     def failed(cls, path: Path, err: BaseException, out: Path, name: str) -> BagOutcome:
@@ -74,19 +77,11 @@ def save_traceback(err: BaseException, folder: Path) -> Path | str:
 
 
 def output_names(paths: Sequence[Path]) -> list[str]:
-    """One output folder name per log: its name without extension, made unique within a run
-    (`town.bag` and `town.mcap` become `town-bag` and `town-mcap`)."""
-    stems = [p.stem if p.is_file() else p.name for p in paths]  # as ingest names a log
-    names = []
-    for path, stem in zip(paths, stems):
-        name = stem
-        if stems.count(stem) > 1:
-            name = f"{stem}-{path.suffix.lstrip('.') or 'dir'}"
-        base, i = name, 2
-        while name in names:
-            name, i = f"{base}-{i}", i + 1
-        names.append(name)
-    return names
+    """One output folder name per log named directly: its identity (`audit.run.identity`:
+    its file name with the extension, `town.bag`), which depends on that log alone."""
+    from audit.run.identity import identities
+
+    return identities([(p, None) for p in paths])
 
 
 class ProgressSink(Protocol):
@@ -102,6 +97,8 @@ def run_audit(
     progress: ProgressSink | None = None,
     *,
     jobs: int = 1,
+    names: Sequence[str] | None = None,
+    incremental: Incremental | None = None,
 ) -> list[BagOutcome]:
     """Audit every log and write its reports; the outcomes come back in the order of `paths`.
 
@@ -113,17 +110,20 @@ def run_audit(
     `jobs` > 1 audits that many logs at once, each in its own process (`audit_and_write`, the
     unit a distributed runner would map over the logs); stages are not reported then, only
     each log's `start` and `finish` as it ends, and each log's reasoning runs in its own
-    process (`workers` = 1).
+    process (`workers` = 1). `names`: each log's identity (default `output_names(paths)`).
+    `incremental`: pass over the logs whose last result still stands (`audit_and_write`).
     """
-    names = output_names(paths)
+    names = output_names(paths) if names is None else list(names)
     if jobs > 1 and len(paths) > 1:
-        return _run_parallel(paths, names, cfg, out, progress, jobs)
+        return _run_parallel(paths, names, cfg, out, progress, jobs, incremental)
     outcomes: list[BagOutcome] = []
     for path, name in zip(paths, names):
         try:  # a stop anywhere in here, the next log's start included, lists what is done
             if progress is not None:
                 progress.start(path)
-            outcomes.append(audit_and_write(path, cfg, out, name, progress))
+            outcomes.append(
+                audit_and_write(path, cfg, out, name, progress, incremental=incremental)
+            )
             if progress is not None:  # a stop while the log's line is printed: it is done
                 progress.finish(outcomes[-1])
         except KeyboardInterrupt as err:
@@ -143,11 +143,30 @@ def audit_and_write(
     progress: Progress | None = None,
     *,
     torch_threads: int | None = None,
+    incremental: Incremental | None = None,
 ) -> BagOutcome:
     """One log: audit it and write its report folder. Whatever goes wrong inside one log's
     audit (an unreadable log, an unwritable report, a bug, a MemoryError) is that log's
     outcome (`BagOutcome.failed`); a config, rule-pack or model error, the same for every
-    log, is raised. `torch_threads` caps the model's CPU threads (a worker among several)."""
+    log, is raised. `torch_threads` caps the model's CPU threads (a worker among several).
+
+    With `incremental`, a log whose content and audit fingerprints match the record in its
+    folder is passed over (`BagOutcome.skipped`), and a good audit leaves that record
+    (`audit.run.fingerprint`), so every executor that maps this function gets both."""
+    content: dict[str, Any] | None = None
+    full: dict[str, Any] | None = None
+    if incremental is not None:
+        try:
+            content = fingerprint.content_fingerprint(path)
+            if incremental.verify:
+                full = fingerprint.content_fingerprint(path, verify=True)
+        except OSError:
+            content = None  # unreadable: the audit below says why, in the log's own line
+        record = None if incremental.force else fingerprint.read_record(out / name)
+        if content is not None and fingerprint.still_stands(
+            record, full or content, incremental.audit
+        ):
+            return BagOutcome(path, None, skipped=record)
     if torch_threads is not None and cfg.perception.enabled:
         from perception import set_threads
 
@@ -164,7 +183,15 @@ def audit_and_write(
         if isinstance(err, one_line_errors()) and not isinstance(err, IngestError | ReportError):
             raise
         return BagOutcome.failed(path, err, out, name)
-    return BagOutcome(path, result, written=tuple(written))
+    outcome = BagOutcome(path, result, written=tuple(written))
+    if incremental is not None and content is not None:
+        from audit.run.run_summary import bag_entry
+
+        entry = bag_entry(outcome, cfg, out)
+        # best effort: without its record the log is only audited again next time
+        with contextlib.suppress(OSError):
+            fingerprint.write_record(out / name, content, incremental, entry, full)
+    return outcome
 
 
 def _run_parallel(
@@ -174,6 +201,7 @@ def _run_parallel(
     out: Path,
     progress: ProgressSink | None,
     jobs: int,
+    incremental: Incremental | None = None,
 ) -> list[BagOutcome]:
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -206,7 +234,8 @@ def _run_parallel(
     with interrupt.deferred(), _shut_down_after(pool):
         try:
             for i, (path, name) in enumerate(zip(paths, names)):
-                pending[pool.submit(_worker_job, path, one, out, name, threads)] = i
+                job = pool.submit(_worker_job, path, one, out, name, threads, incremental)
+                pending[job] = i
             while pending:
                 if interrupt.requested():
                     raise KeyboardInterrupt
@@ -259,14 +288,21 @@ WIND_DOWN_S = 30.0  # how long stopped workers get to unwind before they are kil
 
 
 def _worker_job(
-    path: Path, cfg: AuditConfig, out: Path, name: str, threads: int
+    path: Path,
+    cfg: AuditConfig,
+    out: Path,
+    name: str,
+    threads: int,
+    incremental: Incremental | None = None,
 ) -> BagOutcome | None:
     """`audit_and_write` in a --jobs worker; None when the run was stopped before the log was
     done (`audit.run.interrupt.run_stoppable`)."""
     from audit.run import interrupt
 
     return interrupt.run_stoppable(
-        lambda: audit_and_write(path, cfg, out, name, torch_threads=threads)
+        lambda: audit_and_write(
+            path, cfg, out, name, torch_threads=threads, incremental=incremental
+        )
     )
 
 
