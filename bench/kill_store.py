@@ -4,14 +4,16 @@ has its run, nothing but whole run folders in the store, and each kill adds one 
 
     python bench/kill_store.py [--tries 20] [--seed 14] [--work DIR]
 
-The kill time is drawn uniformly over 0..1.2 times a measured full run, and for every other
-try near its end (0.85..1.05), where the store is written. Prints one line per try and a
-total; exits 1 if any check failed.
+Even tries kill at a time drawn uniformly over 0..1.1 times the last run that ended by
+itself; odd tries kill 0 to 30 ms after the run's store temporary (`.store.tmp-*`) appears,
+inside the writing of the store. Prints one line per try and a total; exits 1 if any check
+failed.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import random
 import shutil
@@ -79,25 +81,35 @@ def main() -> int:
     committed = 0
     for i in range(args.tries):
         before, _ = check(out)
-        lo, hi = (0.85, 1.05) if i % 2 else (0.0, 1.2)
-        at = rng.uniform(lo, hi) * full_s
         proc = subprocess.Popen(
             cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
         )
-        try:
-            proc.wait(timeout=at)
-            how = f"ended by itself ({proc.returncode})"
-        except subprocess.TimeoutExpired:
+        started = time.perf_counter()
+        if i % 2:
+            at = rng.uniform(0.0, 0.03)
+            when = f"{at * 1000:4.1f} ms after the store temporary appeared"
+            while proc.poll() is None and not any(out.glob(".store.tmp-*")):
+                time.sleep(0.002)
+            time.sleep(at)
+        else:
+            at = rng.uniform(0.0, 1.1) * full_s
+            when = f"at {at:5.1f} s"
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=at)
+        if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
             how = "killed"
+        else:
+            how = f"ended by itself ({proc.returncode})"
+            full_s = time.perf_counter() - started
         after, problems = check(out)
         if after not in (before, before + 1):
             problems.append(f"runs went from {before} to {after}")
         committed += after - before
         failed += bool(problems)
         print(
-            f"try {i + 1:2d}: kill at {at:5.1f} s, {how}; runs {before} -> {after}; "
+            f"try {i + 1:2d}: kill {when}, {how}; runs {before} -> {after}; "
             + ("OK" if not problems else "PROBLEMS: " + "; ".join(problems)),
             flush=True,
         )

@@ -84,15 +84,13 @@ def content_fingerprint(path: Path, verify: bool = False) -> dict[str, Any]:
 
 def audit_fingerprint(cfg: AuditConfig) -> str:
     """What the audit of any log depends on besides the log, as one sha256."""
-    from datalog import load_pack
+    from audit.run.pipeline import rule_packs  # as the audit loads them (ConfigError)
 
     config = dataclasses.asdict(dataclasses.replace(cfg, workers=1))
-    packs = {}
-    for name in cfg.rules:
-        pack = load_pack(name, cfg.rule_params.get(name))
-        packs[name] = {
-            suffix: _sha256(pack.path.with_suffix(suffix)) for suffix in (".dl", ".toml")
-        }
+    packs = {
+        pack.name: {s: _sha256(Path(pack.path).with_suffix(s)) for s in (".dl", ".toml")}
+        for pack in rule_packs(cfg)
+    }
     models: dict[str, str] = {}
     if cfg.perception.enabled:
         weights = Path(cfg.perception.weights_dir) if cfg.perception.weights_dir else _shipped()
