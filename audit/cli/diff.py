@@ -11,7 +11,8 @@ from audit.cli.terminal import for_terminal, lines_for_terminal
 
 DIFF_EPILOG = """\
 runs: a run id (index.md lists them), "latest", or "latest~N" (N runs before the latest);
-default: the last two runs of the findings store under --out.
+default: the last two runs of the findings store under --out; one run named: it against
+the latest.
 
 writes <out>/diffs/<RUN_A>..<RUN_B>.md and .csv (a row per finding: new, resolved or
 unchanged; matched by log, rule, source and overlapping time) and prints the markdown.
