@@ -110,7 +110,7 @@ def assert_failed_alone(run: Run, bad: Path, good: Path, error_type: str) -> dic
     entry = run.entry(bad)
     assert entry["status"] == "failed" and entry["error_type"] == error_type, entry
     assert run.entry(good)["status"] == "ok"
-    assert (run.out / good.stem / "report.md").is_file()
+    assert (run.out / good.name / "report.md").is_file()  # its identity
     return entry
 
 

@@ -104,7 +104,7 @@ def test_an_unexpected_exception_fails_its_log_alone(tmp_path: Path, jobs: int) 
     assert "ZeroDivisionError: a bug in the signal layer" in line
     # the traceback is for the bug report, in the log's folder, never on the terminal
     traceback = Path(entry["traceback"])
-    assert traceback == tmp_path / "out" / "buggy" / "traceback.txt"
+    assert traceback == tmp_path / "out" / "buggy.bag" / "traceback.txt"
     text = traceback.read_text(encoding="utf-8")
     assert text.startswith("Traceback") and "_buggy" in text
     assert run.summary["exit_code"] == 2 and run.summary["failed"] == 1

@@ -23,6 +23,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import stat
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +67,8 @@ def content_fingerprint(path: Path, verify: bool = False) -> dict[str, Any]:
     parts = []
     for rel, file in _files(path):
         st = file.stat()
+        if not stat.S_ISREG(st.st_mode):  # a FIFO would block the read, a device never end it
+            raise OSError(f"{file}: not a regular file")  # the audit refuses it in its own line
         digest = hashlib.sha256()
         with open(file, "rb") as fh:
             if verify or st.st_size <= HEAD_BYTES + TAIL_BYTES:
