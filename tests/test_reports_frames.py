@@ -32,7 +32,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 def _audit(tmp: Path, bag: str, *extra: str) -> Path:
     shutil.copy(SAMPLES / bag, tmp / bag)
     assert main([str(tmp / bag), "--out", str(tmp / "out"), "--quiet", *extra]) == 1
-    return tmp / "out" / Path(bag).stem
+    return tmp / "out" / bag  # a log named directly: its file name (docs/findings.md)
 
 
 @pytest.fixture(scope="module")
