@@ -157,8 +157,11 @@ def test_no_reasoning_worker_outlives_a_killed_workers_run(tmp_path: Path) -> No
     # once here (each try audits up to the reasoning); 20 in a row: bench/stress_interrupt.py
     # --kill-parent workers
     config = tmp_path / "small.toml"
-    config.write_text("frames_per_kb = 5\n")  # many windows: the pool outlasts the kill
+    # a window per frame, so that the pool outlasts the kill (with 5 frames a window its 80
+    # windows took about 0.1 s, and a kill 0.3 s after both workers were seen came too late);
+    # the kill comes as soon as both workers are seen
+    config.write_text("frames_per_kb = 1\n")
     args = [str(SAMPLE), "--workers", "2", "--config", str(config), "--out", str(tmp_path / "o")]
-    killed = kill_parent_when(args, forked_workers, settle_s=0.3)
+    killed = kill_parent_when(args, forked_workers, settle_s=0.0)
     assert len(killed.started) >= 2, "killed before the pool ran"
     assert killed.survivors == []  # the old workers stayed, waiting on their task queue
