@@ -66,6 +66,7 @@ def _bags(out: Path) -> list[dict[str, Any]]:
 
 
 _TIMING_KEYS = {"run_time_s", "timings_s", "load_s", "query_s", "wall_s"}
+_RUN_KEYS = {"run_id", "written_at", "audited_at"}
 
 
 def _without_timings(data: Any) -> Any:
@@ -83,6 +84,11 @@ def _files(folder: Path) -> dict[str, bytes]:
         data = path.read_bytes()
         if path.name == "summary.json":
             data = json.dumps(_without_timings(json.loads(data)), sort_keys=True).encode()
+        elif path.name == "fingerprint.json":  # the incremental record names its run
+            record = {k: v for k, v in json.loads(data).items() if k not in _RUN_KEYS}
+            entry = record.get("entry", {})
+            record["entry"] = {k: v for k, v in entry.items() if k not in ("seconds", "output")}
+            data = json.dumps(record, sort_keys=True).encode()
         elif path.name == "report.md":
             data = re.sub(rb"^- run time: .*$", b"- run time: <clock>", data, flags=re.M)
         files[str(path.relative_to(folder))] = data
@@ -127,7 +133,12 @@ def test_a_bad_log_fails_alone_with_exit_2(
     bags = _bags(out)
     assert [b["status"] for b in bags] == ["failed", "ok"]
     assert bags[0]["error_type"] == "IngestError" and bags[1]["findings"] == 0
-    assert sorted(p.name for p in out.iterdir()) == ["clean_grid", "index.md", "run-summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "clean_grid.bag",
+        "index.md",
+        "run-summary.json",
+        "store",
+    ]
 
 
 @pytest.mark.ray
@@ -143,7 +154,7 @@ def test_a_log_over_its_time_limit_fails_alone(
     (bag,) = _bags(out)
     assert bag["status"] == "failed" and bag["error_type"] == "TimeLimit"
     # cut midway: no folder, no temp folder left behind
-    assert sorted(p.name for p in out.iterdir()) == ["index.md", "run-summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["index.md", "run-summary.json", "store"]
 
 
 def _ours(proc: Path) -> bool:
@@ -201,9 +212,10 @@ def test_a_worker_killed_mid_task_is_retried_and_the_run_completes(
     # what the killed writer may have left (.<log>.tmp-*) went when the log was written again
     assert sorted(p.name for p in out.iterdir()) == [
         "index.md",
-        "mixed_town",
+        "mixed_town.bag",
         "run-summary.json",
-        "town_grid_100",
+        "store",
+        "town_grid_100.bag",
     ]
 
 
@@ -234,7 +246,8 @@ def test_sigterm_during_a_ray_run_exits_143_with_a_summary_of_what_got_done(
     run = json.loads((out / "run-summary.json").read_text())
     assert run["exit_code"] == 143 and run["error"] == "stopped by SIGTERM"
     statuses = [b["status"] for b in run["bags"]]
-    assert len(statuses) == len(logs) and "not audited" in statuses and "ok" in statuses
+    # a log named twice is audited once (docs/findings.md, a log's identity)
+    assert len(statuses) == len(set(logs)) and "not audited" in statuses and "ok" in statuses
     listed = {Path(b["output"]).name for b in run["bags"] if b["status"] == "ok"}
     assert "The run stopped: stopped by SIGTERM." in (out / "index.md").read_text()
     on_disk = {p.name for p in out.iterdir()} - {"run-summary.json", "index.md"}
